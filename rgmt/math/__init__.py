@@ -1,0 +1,1 @@
+"""Small batched math helpers shared by the motion pipeline, the env and the metrics."""
