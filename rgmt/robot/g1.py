@@ -305,3 +305,21 @@ def scale_pd_gains(
     model.actuator_biasprm[actuators, 1] *= kp_scale
     model.actuator_biasprm[actuators, 2] *= kd_scale
     return model
+
+
+_ANKLE_ACTUATORS = [JOINT_NAMES.index(n) for n in JOINT_NAMES if "ankle" in n]
+
+
+def passive_stand_model(model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+    """A model that holds the default pose with zero action: a check of the model, not the robot.
+
+    Legs and waist get 4x kp, the ankles 16x (kv by the square root): the ankles are the joints
+    that must out-stiffen gravity (~200 N m/rad). Such stiff joints on light links need a smaller
+    physics step: 0.002 s (use decimation 10 for 50 Hz control). At 0.005 s the stiff ankles
+    chatter and the feet creep (measured: 18-20 cm in 10 s); at 0.002 s the robot stands still.
+    """
+    model = load_model() if model is None else model
+    model.opt.timestep = 0.002
+    scale_pd_gains(model, 4.0, 2.0, actuators=slice(0, 15))
+    scale_pd_gains(model, 4.0, 2.0, actuators=_ANKLE_ACTUATORS)
+    return model

@@ -1,0 +1,118 @@
+"""Configuration of the tracking env: every number the env uses is a field here.
+
+Defaults follow BeyondMimic (Liao et al. 2025, as configured in mjlab's tracking task) and the
+RGMT paper; the source of each group is noted. All are plain dataclasses so a recipe can
+override any field from the command line and save the resolved config with a checkpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rgmt.robot import g1
+
+
+@dataclass
+class RewardConfig:
+    """BeyondMimic's dense tracking reward: weight and sigma of each term (exp(-err / sigma^2))."""
+
+    anchor_pos_weight: float = 0.5
+    anchor_pos_sigma: float = 0.3
+    anchor_ori_weight: float = 0.5
+    anchor_ori_sigma: float = 0.4
+    body_pos_weight: float = 1.0
+    body_pos_sigma: float = 0.3
+    body_ori_weight: float = 1.0
+    body_ori_sigma: float = 0.4
+    body_lin_vel_weight: float = 1.0
+    body_lin_vel_sigma: float = 1.0
+    body_ang_vel_weight: float = 1.0
+    body_ang_vel_sigma: float = 3.14
+    action_rate_weight: float = -0.1
+    joint_limit_weight: float = -10.0
+    soft_joint_limit_factor: float = 0.9  # penalise beyond 90 % of the joint range (Isaac Lab default)
+    undesired_contact_weight: float = -0.1
+    undesired_contact_threshold: float = 1.0  # N
+    # Isaac Lab / mjlab multiply every term by the control dt; the PPO defaults assume that scale.
+    scale_by_dt: bool = True
+
+
+@dataclass
+class TerminationConfig:
+    """BeyondMimic's instability terminations (thresholds) and the episode time limit."""
+
+    anchor_height_threshold: float = 0.25  # |z_ref - z| of the anchor (m)
+    orientation_threshold: float = 0.8  # |g_z(ref) - g_z(robot)| in the anchor frame
+    end_effector_height_threshold: float = 0.25  # |z_ref - z| of any end effector (m)
+    episode_length_s: float = 10.0  # truncation (also truncated at the end of a clip)
+    fall_height_threshold: float = 0.2  # the paper's evaluation fall criterion (m, root height)
+
+
+@dataclass
+class ResetConfig:
+    """Reference state initialisation noise (BeyondMimic's ranges) and motion sampling."""
+
+    pos_xy: float = 0.05  # m, uniform ±
+    pos_z: float = 0.01
+    rot_roll_pitch: float = 0.1  # rad
+    rot_yaw: float = 0.2
+    lin_vel_xy: float = 0.5  # m/s
+    lin_vel_z: float = 0.2
+    ang_vel_roll_pitch: float = 0.52  # rad/s
+    ang_vel_yaw: float = 0.78
+    joint_pos: float = 0.1  # rad
+    # Adaptive sampling of failure-prone segments (BeyondMimic): per-bin failure statistics.
+    adaptive_sampling: bool = False
+    adaptive_bin_s: float = 1.0
+    adaptive_uniform_ratio: float = 0.1  # share of starts drawn uniformly over time
+    adaptive_alpha: float = 0.001  # EMA rate of the per-bin failure statistics
+    adaptive_kernel: int = 3  # failures also raise the preceding bins (exponential kernel)
+    adaptive_kernel_decay: float = 0.8
+
+
+@dataclass
+class FallRecoveryConfig:
+    """The RGMT paper's fall-recovery curriculum."""
+
+    enabled: bool = True
+    probability: float = 0.15  # share of resets that start in a recovery state
+    window_s: float = 3.0  # instability terminations suppressed for this long
+    assist_force_max: float = 200.0  # N, upward force on the torso ~ U[0, max] x anneal
+    assist_body: str = g1.ANCHOR_BODY
+    drop_height_min: float = 0.25  # m, pelvis height of the randomised unstable start
+    drop_height_max: float = 0.9
+    max_tilt: float = 3.14159  # rad, roll/pitch of the start drawn in ±max_tilt
+    joint_noise: float = 0.5  # rad around the reference pose
+    settle_steps: int = 60  # physics steps (0.3 s) to let it land and come to contact
+
+
+@dataclass
+class DomainRandomizationConfig:
+    """Startup and interval randomisation (BeyondMimic's ranges where it has them)."""
+
+    enabled: bool = False
+    foot_friction: tuple[float, float] = (0.3, 1.6)  # BeyondMimic static friction range
+    torso_com_offset: tuple[float, float, float] = (0.025, 0.05, 0.05)  # m, uniform ± (BeyondMimic)
+    mass_scale: tuple[float, float] = (0.9, 1.1)  # rgmt's choice: per-body mass scale
+    kp_scale: tuple[float, float] = (0.9, 1.1)  # rgmt's choice
+    kd_scale: tuple[float, float] = (0.9, 1.1)
+    push_interval_s: tuple[float, float] = (1.0, 3.0)  # BeyondMimic
+    push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)  # m/s, uniform ±
+    push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)  # rad/s, uniform ±
+
+
+@dataclass
+class G1TrackingEnvConfig:
+    decimation: int = g1.DECIMATION  # physics steps per control step (never "frame_skip")
+    num_threads: int = 0  # simulator threads; 0 = all cores
+    # Residual action: q_target = q_ref + action_scale * clip(a, ±action_clip).
+    # action_scale "beyondmimic" = 0.25 * effort / kp per joint; a float applies to all joints
+    # (1.0 recovers the paper's q_tar = q_ref + a).
+    action_scale: str | float = "beyondmimic"
+    action_clip: float = 10.0
+    max_joint_velocity: float = 200.0  # rad/s or m/s: beyond this a world counts as unstable
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    reset: ResetConfig = field(default_factory=ResetConfig)
+    fall_recovery: FallRecoveryConfig = field(default_factory=FallRecoveryConfig)
+    domain_randomization: DomainRandomizationConfig = field(default_factory=DomainRandomizationConfig)

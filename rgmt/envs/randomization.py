@@ -1,0 +1,77 @@
+"""Domain randomisation: per-world model parameters at startup, velocity pushes at intervals.
+
+Model parameters (foot friction, torso COM, link masses, PD gains) are drawn once per world when
+the env is built, as BeyondMimic does ("startup" events), so the step and reset paths stay free
+of model edits. Pushes overwrite the root velocity of the worlds whose push timer ran out.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import torch
+from torch import Tensor
+
+from rgmt.envs.config import DomainRandomizationConfig
+from rgmt.robot import g1
+
+
+class DomainRandomizer:
+    def __init__(self, cfg: DomainRandomizationConfig, sim, step_dt: float, device: torch.device):
+        self.cfg = cfg
+        self.sim = sim
+        self.step_dt = step_dt
+        self.device = device
+        self.push_timer = torch.zeros(sim.num_envs, device=device)
+        model = sim.model
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) or "" for i in range(model.ngeom)]
+        self.foot_geoms = np.array([i for i, n in enumerate(names) if "_foot" in n and n.endswith("_collision")])
+        self.torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, g1.ANCHOR_BODY)
+        self.drawn: dict[str, np.ndarray] = {}
+
+    def randomize_models(self, generator: torch.Generator) -> dict[str, np.ndarray]:
+        """Draw and write per-world parameters (call once, before any reset)."""
+        cfg, n = self.cfg, self.sim.num_envs
+        nb, nu = self.sim.model.nbody, self.sim.model.nu
+
+        def u(lo, hi, *shape):
+            return (lo + (hi - lo) * torch.rand(*shape, generator=generator)).numpy().astype(np.float64)
+
+        friction = u(*cfg.foot_friction, n)
+        com = np.stack([u(-b, b, n) for b in cfg.torso_com_offset], axis=-1)
+        mass = u(*cfg.mass_scale, n, nb)
+        kp = u(*cfg.kp_scale, n, nu)
+        kd = u(*cfg.kd_scale, n, nu)
+        base = self.sim.model
+        for i, m in enumerate(self.sim.models):  # once at startup; the hot path never edits models
+            m.geom_friction[self.foot_geoms, 0] = friction[i]
+            m.body_ipos[self.torso] = base.body_ipos[self.torso] + com[i]
+            m.body_mass[1:] = base.body_mass[1:] * mass[i, 1:]
+            m.body_inertia[1:] = base.body_inertia[1:] * mass[i, 1:, None]
+            m.actuator_gainprm[:, 0] = base.actuator_gainprm[:, 0] * kp[i]
+            m.actuator_biasprm[:, 1] = base.actuator_biasprm[:, 1] * kp[i]
+            m.actuator_biasprm[:, 2] = base.actuator_biasprm[:, 2] * kd[i]
+        self.drawn = {"foot_friction": friction, "torso_com_offset": com, "mass_scale": mass, "kp_scale": kp, "kd_scale": kd}
+        return self.drawn
+
+    def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:
+        lo, hi = self.cfg.push_interval_s
+        return lo + (hi - lo) * torch.rand(k, device=self.device, generator=generator)
+
+    def on_reset(self, ids: Tensor, generator: torch.Generator) -> None:
+        self.push_timer[ids] = self._draw_timer(ids.numel(), generator)
+
+    def after_step(self, generator: torch.Generator) -> Tensor:
+        """Push the worlds whose timer expired; returns their ids."""
+        self.push_timer -= self.step_dt
+        ids = (self.push_timer <= 0).nonzero().squeeze(-1)
+        if ids.numel() == 0:
+            return ids
+        k = ids.numel()
+        state = self.sim.state
+        qpos, qvel = state.qpos[ids], state.qvel[ids].clone()
+        bound = torch.tensor(self.cfg.push_lin_vel + self.cfg.push_ang_vel, device=self.device)
+        qvel[:, :6] += (torch.rand(k, 6, device=self.device, generator=generator) * 2 - 1) * bound
+        self.sim.set_state(ids, qpos, qvel, reset=False)
+        self.push_timer[ids] = self._draw_timer(k, generator)
+        return ids

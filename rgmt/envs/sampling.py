@@ -1,0 +1,111 @@
+"""Where episodes start in the motion library: uniform over time, or adaptive to failures.
+
+The adaptive sampler follows BeyondMimic's idea: cut every clip into bins of ``bin_s`` seconds,
+keep an exponential moving average of how often episodes that started in each bin failed, spread
+each failure back over a few preceding bins (starting a little earlier gives the policy a run-up
+to the hard part) and draw start bins in proportion, mixed with a uniform share so nothing is
+forgotten. Everything is batched tensor code on the library's device.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from rgmt.motion.library import MotionLibrary
+
+
+class UniformStartSampler:
+    """(clip, frame) uniform over all frames of all clips."""
+
+    def __init__(self, library: MotionLibrary):
+        self.library = library
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+        return self.library.sample(n, generator=generator)
+
+    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
+        """Uniform sampling keeps no statistics."""
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class AdaptiveStartSampler:
+    """Start bins drawn by smoothed per-bin failure rates (see module docstring)."""
+
+    def __init__(
+        self,
+        library: MotionLibrary,
+        bin_s: float = 1.0,
+        uniform_ratio: float = 0.1,
+        alpha: float = 0.001,
+        kernel_size: int = 3,
+        kernel_decay: float = 0.8,
+    ):
+        self.library = library
+        self.uniform_ratio = float(uniform_ratio)
+        self.alpha = float(alpha)
+        dev = library.device
+        self.bin_frames = max(1, int(round(bin_s * library.fps)))
+        bins_per_clip = torch.div(library.clip_length + self.bin_frames - 1, self.bin_frames, rounding_mode="floor")
+        self.bin_offset = torch.cumsum(bins_per_clip, 0) - bins_per_clip
+        self.num_bins = int(bins_per_clip.sum())
+        self.bin_clip = torch.repeat_interleave(torch.arange(library.num_clips, device=dev), bins_per_clip)
+        self.bin_first = (torch.arange(self.num_bins, device=dev) - self.bin_offset[self.bin_clip]) * self.bin_frames
+        self.bin_len = torch.minimum(library.clip_length[self.bin_clip] - self.bin_first, torch.tensor(self.bin_frames, device=dev))
+        self.failure_rate = torch.zeros(self.num_bins, device=dev)
+        # kernel[k] weights a failure in bin b onto bin b - k (same clip only)
+        self.kernel = torch.tensor([kernel_decay**k for k in range(max(1, kernel_size))], device=dev)
+
+    def bin_of(self, clip: Tensor, frame: Tensor) -> Tensor:
+        return self.bin_offset[clip] + torch.div(frame, self.bin_frames, rounding_mode="floor")
+
+    def probabilities(self) -> Tensor:
+        """Probability of each bin as a start bin."""
+        smoothed = torch.zeros_like(self.failure_rate)
+        for k, w in enumerate(self.kernel.tolist()):
+            src = torch.arange(k, self.num_bins, device=self.failure_rate.device)
+            dst = src - k
+            same_clip = self.bin_clip[src] == self.bin_clip[dst]
+            smoothed.index_add_(0, dst[same_clip], w * self.failure_rate[src[same_clip]])
+        time_share = self.bin_len.float() / self.bin_len.sum()
+        total = smoothed.sum()
+        fail_share = smoothed / total if total > 0 else time_share
+        return self.uniform_ratio * time_share + (1.0 - self.uniform_ratio) * fail_share
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+        b = torch.multinomial(self.probabilities(), n, replacement=True, generator=generator)
+        u = torch.rand(n, device=b.device, generator=generator)
+        frame = self.bin_first[b] + (u * self.bin_len[b]).long().clamp_max(self.bin_len[b] - 1)
+        return self.bin_clip[b], frame
+
+    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
+        """Record finished episodes: their start (clip, frame) and whether they failed."""
+        if clip.numel() == 0:
+            return
+        b = self.bin_of(clip, frame)
+        count = torch.zeros_like(self.failure_rate).index_add_(0, b, torch.ones_like(b, dtype=torch.float32))
+        fails = torch.zeros_like(self.failure_rate).index_add_(0, b, failed.float())
+        seen = count > 0
+        rate = torch.where(seen, fails / count.clamp_min(1), self.failure_rate)
+        # EMA per observed bin; a bin seen k times in one batch moves k steps.
+        step = 1.0 - (1.0 - self.alpha) ** count
+        self.failure_rate = torch.where(seen, self.failure_rate + step * (rate - self.failure_rate), self.failure_rate)
+
+    def state_dict(self) -> dict:
+        return {"failure_rate": self.failure_rate.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.failure_rate = state["failure_rate"].to(self.failure_rate.device)
+
+
+def entropy_of(probs: Tensor) -> float:
+    """Normalised entropy in [0, 1] (1 = uniform); handy to log how peaked adaptive sampling is."""
+    p = probs[probs > 0]
+    return float(-(p * p.log()).sum() / math.log(max(2, probs.numel())))

@@ -1,0 +1,233 @@
+"""The batched simulator backend: N MuJoCo worlds of one robot, stepped in parallel.
+
+The env talks to physics only through :class:`SimBackend`, a deliberately small interface:
+
+=========================  ====================================================================
+``step(ctrl, xfrc)``        ``decimation`` physics steps with joint targets ``ctrl`` [N, nu] and
+                            external body wrenches ``xfrc`` [N, nbody, 6] (world frame, force
+                            then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N]
+``set_state(ids, q, v)``    overwrite qpos/qvel of rows ``ids`` and recompute their kinematics
+                            (``reset=True`` also clears warm starts, warnings and forces)
+``settle(ids, ctrl, n)``    let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts)
+``state``                   a :class:`SimState` of batched tensors on the env's device
+=========================  ====================================================================
+
+:class:`MujocoCpuBackend` implements it with one ``MjData`` per world and a persistent thread pool
+running ``mj_step`` (which releases the GIL), each thread owning a contiguous chunk of worlds.
+A GPU backend (e.g. MuJoCo Warp) implements the same four members over device arrays.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import mujoco
+import numpy as np
+import torch
+from torch import Tensor
+
+
+@dataclass
+class SimState:
+    """Batched physics state as torch tensors (world frame, wxyz quaternions)."""
+
+    qpos: Tensor  # [N, nq]
+    qvel: Tensor  # [N, nv] (free joint: linear world, angular body frame; MuJoCo convention)
+    body_pos_w: Tensor  # [N, nbody-1, 3] bodies 1.. (world body dropped)
+    body_quat_w: Tensor  # [N, nbody-1, 4]
+    body_lin_vel_w: Tensor  # [N, nbody-1, 3] velocity of each body's origin
+    body_ang_vel_w: Tensor  # [N, nbody-1, 3]
+    contact_force: Tensor  # [N, nbody-1] norm of the external contact force on each body (N)
+
+
+class SimBackend(Protocol):
+    num_envs: int
+    decimation: int
+    physics_dt: float
+    device: torch.device
+    model: mujoco.MjModel
+
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor: ...
+
+    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None: ...
+
+    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int) -> None: ...
+
+    @property
+    def state(self) -> SimState: ...
+
+
+class MujocoCpuBackend:
+    """CPU MuJoCo, multi-threaded over worlds. See the module docstring for the interface."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        decimation: int = 4,
+        device: torch.device | str = "cpu",
+        num_threads: int | None = None,
+        max_joint_velocity: float = 200.0,
+        per_env_models: bool = False,
+    ):
+        self.model = model
+        self.num_envs = int(num_envs)
+        self.decimation = int(decimation)
+        self.physics_dt = float(model.opt.timestep)
+        self.device = torch.device(device)
+        self.max_joint_velocity = float(max_joint_velocity)
+        # Per-env model copies allow domain randomisation of model parameters (friction, mass, gains).
+        self.models: list[mujoco.MjModel] = [copy.deepcopy(model) for _ in range(num_envs)] if per_env_models else [model] * num_envs
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        nb = model.nbody
+        n = self.num_envs
+        # Host buffers the worker threads write into; torch views share their memory.
+        self._qpos = np.zeros((n, model.nq))
+        self._qvel = np.zeros((n, model.nv))
+        self._xpos = np.zeros((n, nb, 3))
+        self._xquat = np.zeros((n, nb, 4))
+        self._cvel = np.zeros((n, nb, 6))
+        self._root_com = np.zeros((n, 3))
+        self._cfrc = np.zeros((n, nb, 6))
+        self._bad = np.zeros(n, dtype=bool)
+        self._ctrl = np.zeros((n, model.nu))
+        self._xfrc = np.zeros((n, nb, 6))
+        self._use_xfrc = False
+        self._root_of_body = model.body_rootid.copy()
+        threads = num_threads or min(os.cpu_count() or 1, n)
+        self.num_threads = max(1, min(int(threads), n))
+        self._chunks = [c for c in np.array_split(np.arange(n), self.num_threads) if len(c)]
+        self._pool = ThreadPoolExecutor(max_workers=self.num_threads, thread_name_prefix="rgmt-sim")
+        for d, m in zip(self.datas, self.models):
+            mujoco.mj_resetData(m, d)
+        self.forward(np.arange(n))
+
+    # ------------------------------------------------------------------ worker helpers
+    def _read(self, i: int) -> None:
+        d = self.datas[i]
+        self._qpos[i] = d.qpos
+        self._qvel[i] = d.qvel
+        self._xpos[i] = d.xpos
+        self._xquat[i] = d.xquat
+        self._cvel[i] = d.cvel
+        self._root_com[i] = d.subtree_com[1]
+        self._cfrc[i] = d.cfrc_ext
+
+    _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
+
+    def _warnings(self, d: mujoco.MjData) -> int:
+        return sum(d.warning[w].number for w in self._BAD_WARNINGS)
+
+    def _step_chunk(self, chunk: np.ndarray) -> None:
+        vmax = self.max_joint_velocity
+        for i in chunk:
+            d, m = self.datas[i], self.models[i]
+            d.ctrl[:] = self._ctrl[i]
+            if self._use_xfrc:
+                d.xfrc_applied[:] = self._xfrc[i]
+            warned = self._warnings(d)
+            for _ in range(self.decimation):
+                mujoco.mj_step(m, d)
+            mujoco.mj_rnePostConstraint(m, d)  # fills cfrc_ext (contact forces per body)
+            # MuJoCo silently resets a world whose state or accelerations went bad; catch that too.
+            self._bad[i] = (
+                self._warnings(d) != warned
+                or not np.isfinite(d.qpos).all()
+                or not np.isfinite(d.qvel).all()
+                or np.abs(d.qvel).max() > vmax
+            )
+            self._read(i)
+
+    def _forward_chunk(self, ids: np.ndarray) -> None:
+        for i in ids:
+            d, m = self.datas[i], self.models[i]
+            mujoco.mj_forward(m, d)
+            mujoco.mj_rnePostConstraint(m, d)
+            self._read(i)
+
+    def _settle_chunk(self, args) -> None:
+        ids, ctrl, num_steps = args
+        for k, i in enumerate(ids):
+            d, m = self.datas[i], self.models[i]
+            d.ctrl[:] = ctrl[k]
+            d.xfrc_applied[:] = 0.0
+            for _ in range(num_steps):
+                mujoco.mj_step(m, d)
+            d.qvel[:] = np.clip(np.nan_to_num(d.qvel), -self.max_joint_velocity, self.max_joint_velocity)
+            mujoco.mj_forward(m, d)
+            mujoco.mj_rnePostConstraint(m, d)
+            self._read(i)
+
+    def _map(self, fn, items: Sequence) -> None:
+        for _ in self._pool.map(fn, items):
+            pass
+
+    def _split(self, ids: np.ndarray) -> list[np.ndarray]:
+        return [c for c in np.array_split(ids, min(self.num_threads, len(ids))) if len(c)]
+
+    # ------------------------------------------------------------------ interface
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor:
+        self._ctrl[:] = ctrl.detach().to("cpu", torch.float64).numpy()
+        self._use_xfrc = xfrc is not None
+        if xfrc is not None:
+            self._xfrc[:] = xfrc.detach().to("cpu", torch.float64).numpy()
+        self._map(self._step_chunk, self._chunks)
+        return torch.from_numpy(self._bad.copy()).to(self.device)
+
+    def forward(self, env_ids) -> None:
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if len(ids):
+            self._map(self._forward_chunk, self._split(ids))
+
+    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None:
+        ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
+        q = qpos.detach().to("cpu", torch.float64).numpy()
+        v = qvel.detach().to("cpu", torch.float64).numpy()
+        for k, i in enumerate(ids):
+            d = self.datas[i]
+            if reset:
+                mujoco.mj_resetData(self.models[i], d)  # clears warm starts, warnings, applied forces
+            d.qpos[:] = q[k]
+            d.qvel[:] = v[k]
+        self.forward(ids)
+
+    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int) -> None:
+        ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
+        if not len(ids) or num_steps <= 0:
+            return
+        c = ctrl.detach().to("cpu", torch.float64).numpy()
+        parts = np.array_split(np.arange(len(ids)), min(self.num_threads, len(ids)))
+        self._map(self._settle_chunk, [(ids[p], c[p], int(num_steps)) for p in parts if len(p)])
+
+    @property
+    def state(self) -> SimState:
+        dev, f32 = self.device, torch.float32
+        t = lambda a: torch.from_numpy(a).to(dev, f32)  # noqa: E731
+        xpos = t(self._xpos[:, 1:])
+        cvel = t(self._cvel[:, 1:])
+        ang = cvel[..., :3]
+        # cvel is the spatial velocity at the tree root's subtree COM; shift it to each body origin.
+        lin = cvel[..., 3:] + torch.linalg.cross(ang, xpos - t(self._root_com).unsqueeze(1))
+        force = t(self._cfrc[:, 1:, 3:]).norm(dim=-1)
+        return SimState(
+            qpos=t(self._qpos),
+            qvel=t(self._qvel),
+            body_pos_w=xpos,
+            body_quat_w=t(self._xquat[:, 1:]),
+            body_lin_vel_w=lin,
+            body_ang_vel_w=ang,
+            contact_force=force,
+        )
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+
+    def __del__(self):  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self._pool.shutdown(wait=False)
+        except Exception:
+            pass

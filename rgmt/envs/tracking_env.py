@@ -1,0 +1,352 @@
+"""G1TrackingEnv: many G1s tracking reference motions, as one TorchRL ``EnvBase``.
+
+Per step: action → PD targets around the reference joints → batched physics → observations,
+reward terms and terminations from small pure functions (``observations``, ``rewards``,
+``terminations``), all batched torch on the env's device. Resets are partial (``"_reset"``),
+start from reference states (or, for fall-recovery envs, from a randomised fallen state), and
+never loop over environments in Python; only the simulator backend touches individual worlds.
+
+Output keys (see ``rgmt.keys``): ``proprio`` (93), ``command`` (38), ``privileged``,
+``motion_clip``, ``motion_frame``, ``is_recovery``, and ``info/*`` with every reward term and
+per-step statistics (unstable worlds, recovery outcomes, assist force).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Sequence
+
+import mujoco
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from rgmt import keys
+from rgmt.envs import observations as obs_terms
+from rgmt.envs import rewards as rew
+from rgmt.envs import terminations as term
+from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.envs.randomization import DomainRandomizer
+from rgmt.envs.sampling import AdaptiveStartSampler, UniformStartSampler
+from rgmt.envs.sim import MujocoCpuBackend, SimBackend
+from rgmt.math.quaternion import quat_apply, quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
+from rgmt.motion.library import MotionLibrary
+from rgmt.robot import g1
+
+REWARD_TERMS = tuple(rew.TERM_WEIGHTS)
+INFO_FLOAT_KEYS = REWARD_TERMS + ("assist_force",)
+INFO_BOOL_KEYS = ("unstable", "recovery_success", "recovery_failure", "fell")
+
+
+def make_library(motions, device) -> MotionLibrary:
+    """``None`` → bundled clips; a MotionLibrary; a saved library (.pt); or motion files/folders."""
+    if motions is None:
+        return MotionLibrary.bundled(device=device)
+    if isinstance(motions, MotionLibrary):
+        return motions.to(device)
+    if isinstance(motions, (str, Path)) and str(motions).endswith(".pt"):
+        return MotionLibrary.load(motions, device=device)
+    return MotionLibrary.from_paths(motions, device=device)
+
+
+class G1TrackingEnv(EnvBase):
+    """Batched whole-body motion tracking for the 29-DoF G1 (see module docstring)."""
+
+    def __init__(
+        self,
+        motions: MotionLibrary | str | Path | Sequence[str | Path] | None = None,
+        num_envs: int = 1,
+        device: torch.device | str = "cpu",
+        config: G1TrackingEnvConfig | None = None,
+        model_path: str | Path | None = None,
+        seed: int | None = None,
+        model: mujoco.MjModel | None = None,
+    ):
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.config = cfg = copy.deepcopy(config) if config is not None else G1TrackingEnvConfig()
+        self.num_envs = n = int(num_envs)
+        self.motion_library = lib = make_library(motions, self.device)
+        if model is not None:
+            g1.validate_model(model)
+        self.model = model if model is not None else g1.load_model(model_path)
+        self.decimation = int(cfg.decimation)
+        self.step_dt = self.model.opt.timestep * self.decimation
+        if abs(self.step_dt * lib.fps - 1.0) > 1e-6:
+            raise ValueError(
+                f"control step {self.step_dt:g} s (physics {self.model.opt.timestep:g} s x decimation {self.decimation}) "
+                f"does not match the motion library's {lib.fps:g} fps; build the library at {1 / self.step_dt:g} fps"
+            )
+        dev = self.device
+        self._rng = torch.Generator(device=dev)
+        self._rng.manual_seed(0 if seed is None else int(seed))
+
+        dr = cfg.domain_randomization
+        self.sim: SimBackend = MujocoCpuBackend(
+            self.model, n, decimation=self.decimation, device=dev,
+            num_threads=cfg.num_threads or None, max_joint_velocity=cfg.max_joint_velocity,
+            per_env_models=dr.enabled,
+        )
+        self.randomizer = DomainRandomizer(dr, self.sim, self.step_dt, dev) if dr.enabled else None
+        if self.randomizer is not None:
+            self.randomizer.randomize_models(torch.Generator().manual_seed(0 if seed is None else int(seed)))
+
+        # --- indices and constants
+        self._kp_model = torch.as_tensor([g1.BODY_NAMES.index(b) for b in g1.KEYPOINT_BODIES], device=dev)
+        self._kp_lib = lib.body_index(g1.KEYPOINT_BODIES)
+        self._anchor_kp = g1.KEYPOINT_BODIES.index(g1.ANCHOR_BODY)
+        self._ee_kp = torch.as_tensor([g1.KEYPOINT_BODIES.index(b) for b in g1.END_EFFECTOR_BODIES], device=dev)
+        self._root_lib = int(lib.body_index([g1.ROOT_BODY])[0])
+        self._assist_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, cfg.fall_recovery.assist_body)
+        self._penalised = torch.tensor([b not in g1.CONTACT_ALLOWED_BODIES for b in g1.BODY_NAMES], device=dev)
+        f32 = dict(device=dev, dtype=torch.float32)
+        self.default_joint_pos = torch.as_tensor(g1.DEFAULT_JOINT_POS, **f32)
+        jr = torch.as_tensor(self.model.jnt_range[1:], **f32)
+        self.joint_lower, self.joint_upper = jr[:, 0], jr[:, 1]
+        self.soft_lower, self.soft_upper = rew.soft_joint_limits(jr[:, 0], jr[:, 1], cfg.reward.soft_joint_limit_factor)
+        scale = cfg.action_scale
+        self.action_scale = (torch.as_tensor(g1.ACTION_SCALE, **f32) if scale == "beyondmimic"
+                             else torch.full((g1.NUM_JOINTS,), float(scale), **f32))
+        self.max_episode_steps = max(1, int(round(cfg.termination.episode_length_s / self.step_dt)))
+        self.recovery_window_steps = max(1, int(round(cfg.fall_recovery.window_s / self.step_dt)))
+
+        # --- per-env state (all tensors, no per-env Python objects)
+        z = lambda *s, dtype=torch.float32: torch.zeros(*s, device=dev, dtype=dtype)  # noqa: E731
+        self.clip = z(n, dtype=torch.long)
+        self.frame = z(n, dtype=torch.long)
+        self.start_clip = z(n, dtype=torch.long)
+        self.start_frame = z(n, dtype=torch.long)
+        self.episode_step = z(n, dtype=torch.long)
+        self.last_action = z(n, g1.NUM_JOINTS)
+        self.recovering = z(n, dtype=torch.bool)
+        self.recovery_env = z(n, dtype=torch.bool)
+        self.recovery_steps = z(n, dtype=torch.long)
+        self.assist_magnitude = z(n)
+        self.assist_scale = 1.0  # set by the curriculum (trainer) from training progress
+        self.sampler = (
+            AdaptiveStartSampler(lib, cfg.reset.adaptive_bin_s, cfg.reset.adaptive_uniform_ratio, cfg.reset.adaptive_alpha,
+                                 cfg.reset.adaptive_kernel, cfg.reset.adaptive_kernel_decay)
+            if cfg.reset.adaptive_sampling else UniformStartSampler(lib)
+        )
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        n, dev = self.batch_size, self.device
+        priv = obs_terms.privileged_dim(len(g1.KEYPOINT_BODIES))
+        info = Composite(
+            {k: Unbounded(shape=n, device=dev) for k in INFO_FLOAT_KEYS}
+            | {k: Binary(n=1, shape=(*n, 1), device=dev, dtype=torch.bool) for k in INFO_BOOL_KEYS},
+            shape=n, device=dev,
+        )
+        self.observation_spec = Composite(
+            {
+                keys.PROPRIO: Unbounded(shape=(*n, keys.PROPRIO_DIM), device=dev),
+                keys.COMMAND: Unbounded(shape=(*n, keys.COMMAND_DIM), device=dev),
+                keys.PRIVILEGED: Unbounded(shape=(*n, priv), device=dev),
+                keys.MOTION_CLIP: Bounded(0, self.motion_library.num_clips - 1, shape=n, dtype=torch.int64, device=dev),
+                keys.MOTION_FRAME: Bounded(0, int(self.motion_library.clip_length.max()) - 1, shape=n, dtype=torch.int64, device=dev),
+                keys.RECOVERY: Binary(n=1, shape=(*n, 1), device=dev, dtype=torch.bool),
+                "info": info,
+            },
+            shape=n, device=dev,
+        )
+        clip = self.config.action_clip
+        self.action_spec = Bounded(-clip, clip, shape=(*n, g1.NUM_JOINTS), device=dev)
+        self.reward_spec = Unbounded(shape=(*n, 1), device=dev)
+        flag = lambda: Categorical(2, shape=(*n, 1), dtype=torch.bool, device=dev)  # noqa: E731
+        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=n, device=dev)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng.manual_seed(0 if seed is None else int(seed))
+
+    # ------------------------------------------------------------------ reference helpers
+    def _reference(self, clip: Tensor, frame: Tensor) -> TensorDict:
+        return self.motion_library.get(clip, frame)
+
+    def _robot_keypoints(self, state) -> dict[str, Tensor]:
+        i = self._kp_model
+        return {k: getattr(state, k)[:, i] for k in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")}
+
+    def _ref_keypoints(self, ref: TensorDict) -> dict[str, Tensor]:
+        i = self._kp_lib
+        return {k: ref[k][:, i] for k in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")}
+
+    def _uniform(self, shape, bound) -> Tensor:
+        bound = torch.as_tensor(bound, device=self.device, dtype=torch.float32)
+        return (torch.rand(shape, device=self.device, generator=self._rng) * 2 - 1) * bound
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        ids = torch.arange(self.num_envs, device=self.device) if mask is None else mask.reshape(-1).nonzero().squeeze(-1)
+        if ids.numel():
+            self._reset_rows(ids)
+        return self._observe(self.sim.state, self._reference(self.clip, self.frame), info=None)
+
+    def _reset_rows(self, ids: Tensor) -> None:
+        cfg, r = self.config, self.config.reset
+        k = ids.numel()
+        clip, frame = self.sampler.sample(k, generator=self._rng)
+        self.clip[ids], self.frame[ids] = clip, frame
+        self.start_clip[ids], self.start_frame[ids] = clip, frame
+        self.episode_step[ids] = 0
+        self.last_action[ids] = 0.0
+        ref = self._reference(clip, frame)
+        root_ref_pos, root_ref_quat = ref["root_pos"], ref["root_quat"]
+        # --- reference state initialisation with BeyondMimic's noise ranges
+        pos = root_ref_pos + self._uniform((k, 3), [r.pos_xy, r.pos_xy, r.pos_z])
+        rpy = self._uniform((k, 3), [r.rot_roll_pitch, r.rot_roll_pitch, r.rot_yaw])
+        quat = quat_mul(quat_from_euler_xyz(rpy[:, 0], rpy[:, 1], rpy[:, 2]), root_ref_quat)
+        lin_vel = ref["body_lin_vel_w"][:, self._root_lib] + self._uniform((k, 3), [r.lin_vel_xy, r.lin_vel_xy, r.lin_vel_z])
+        ang_vel_w = ref["body_ang_vel_w"][:, self._root_lib] + self._uniform((k, 3), [r.ang_vel_roll_pitch, r.ang_vel_roll_pitch, r.ang_vel_yaw])
+        joints = (ref["joint_pos"] + self._uniform((k, g1.NUM_JOINTS), r.joint_pos)).clamp(self.soft_lower, self.soft_upper)
+        joint_vel = ref["joint_vel"].clone()
+        # --- fall recovery: some envs start from a randomised unstable state instead
+        fr = cfg.fall_recovery
+        rec = torch.zeros(k, dtype=torch.bool, device=self.device)
+        if fr.enabled and fr.probability > 0:
+            rec = torch.rand(k, device=self.device, generator=self._rng) < fr.probability
+        if rec.any():
+            m = int(rec.sum())
+            tilt = self._uniform((m, 2), fr.max_tilt)
+            yaw = quat_yaw(root_ref_quat[rec]) + self._uniform((m,), math.pi)
+            quat[rec] = quat_from_euler_xyz(tilt[:, 0], tilt[:, 1], yaw)
+            h = fr.drop_height_min + torch.rand(m, device=self.device, generator=self._rng) * (fr.drop_height_max - fr.drop_height_min)
+            pos[rec] = torch.cat([pos[rec][:, :2], h.unsqueeze(-1)], dim=-1)
+            joints[rec] = (ref["joint_pos"][rec] + self._uniform((m, g1.NUM_JOINTS), fr.joint_noise)).clamp(self.joint_lower, self.joint_upper)
+            lin_vel[rec] = 0.0
+            ang_vel_w[rec] = 0.0
+            joint_vel[rec] = 0.0
+        qpos = torch.cat([pos, quat, joints], dim=-1)
+        qvel = torch.cat([lin_vel, quat_apply_inverse(quat, ang_vel_w), joint_vel], dim=-1)
+        self.sim.set_state(ids, qpos, qvel, reset=True)
+        if rec.any():
+            self.sim.settle(ids[rec], joints[rec], fr.settle_steps)
+        self.recovery_env[ids] = rec
+        self.recovering[ids] = rec
+        self.recovery_steps[ids] = 0
+        self.assist_magnitude[ids] = torch.rand(k, device=self.device, generator=self._rng) * fr.assist_force_max * rec
+        if self.randomizer is not None:
+            self.randomizer.on_reset(ids, self._rng)
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        cfg = self.config
+        action = tensordict.get("action").to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
+        q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
+        target = q_ref + self.action_scale * action
+        xfrc = self._external_forces()
+        unstable = self.sim.step(target, xfrc)
+        state = self.sim.state
+        # advance the reference; recovery envs hold their frame until they have stood up
+        self.episode_step += 1
+        self.frame = torch.where(self.recovering, self.frame, self.frame + 1)
+        ref = self._reference(self.clip, self.frame)
+        robot_kp, ref_kp = self._robot_keypoints(state), self._ref_keypoints(ref)
+
+        # --- reward
+        terms = rew.tracking_terms(robot_kp, ref_kp, self._anchor_kp, cfg.reward)
+        terms["action_rate"] = rew.action_rate(action, self.last_action)
+        terms["joint_limit"] = rew.joint_limit_violation(state.qpos[:, 7:], self.soft_lower, self.soft_upper)
+        terms["undesired_contacts"] = rew.undesired_contacts(state.contact_force, self._penalised, cfg.reward.undesired_contact_threshold)
+        reward = rew.combine(terms, cfg.reward, self.step_dt)
+
+        # --- terminations
+        t = cfg.termination
+        a, ra = robot_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_pos_w"][:, self._anchor_kp]
+        instability = (
+            term.anchor_height_error(a, ra, t.anchor_height_threshold)
+            | term.anchor_orientation_error(robot_kp["body_quat_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp], t.orientation_threshold)
+            | term.end_effector_height_error(robot_kp["body_pos_w"][:, self._ee_kp], ref_kp["body_pos_w"][:, self._ee_kp], t.end_effector_height_threshold)
+        )
+        # fall recovery: instability is suppressed in the window; standing up ends recovery mode
+        self.recovery_steps += self.recovering.long()
+        recovered = self.recovering & ~instability
+        recovery_failure = self.recovering & ~recovered & (self.recovery_steps >= self.recovery_window_steps)
+        self.recovering = self.recovering & ~recovered
+        unstable = unstable | ~torch.isfinite(reward)
+        terminated = (instability & ~self.recovering & ~recovered) | recovery_failure | unstable
+        clip_end = self.frame >= self.motion_library.clip_length[self.clip] - 1
+        truncated = ((self.episode_step >= self.max_episode_steps) | clip_end) & ~terminated
+        reward = torch.where(unstable, torch.zeros_like(reward), reward)
+
+        done = terminated | truncated
+        if done.any():
+            self.sampler.update(self.start_clip[done], self.start_frame[done], terminated[done])
+        self.last_action = action
+        info = {k: v for k, v in terms.items()}
+        info["assist_force"] = self.assist_magnitude * self.assist_scale * self.recovering
+        info["unstable"] = unstable
+        info["recovery_success"] = recovered
+        info["recovery_failure"] = recovery_failure
+        info["fell"] = term.fell(state.qpos[:, :3], ref["root_pos"], t.fall_height_threshold)
+        out = self._observe(state, ref, info)
+        out.set("reward", reward.unsqueeze(-1))
+        out.set("terminated", terminated.unsqueeze(-1))
+        out.set("truncated", truncated.unsqueeze(-1))
+        out.set("done", done.unsqueeze(-1))
+        if self.randomizer is not None:
+            self.randomizer.after_step(self._rng)
+        return out
+
+    def _external_forces(self) -> Tensor | None:
+        """Upward assist force on the torso of recovering envs (scaled by the curriculum)."""
+        force = self.assist_magnitude * self.assist_scale * self.recovering
+        if not bool((force > 0).any()):
+            return None
+        xfrc = torch.zeros(self.num_envs, self.model.nbody, 6, device=self.device)
+        xfrc[:, self._assist_body, 2] = force
+        return xfrc
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self, state, ref: TensorDict, info: dict | None) -> TensorDict:
+        robot_kp = self._robot_keypoints(state)
+        ref_kp = self._ref_keypoints(ref)
+        root_quat = state.qpos[:, 3:7]
+        proprio = obs_terms.proprioception(root_quat, state.qvel[:, 3:6], state.qpos[:, 7:], state.qvel[:, 6:],
+                                           self.default_joint_pos, self.last_action)
+        priv = obs_terms.privileged(
+            ref["root_pos"][:, 2], state.qpos[:, :3], root_quat, state.qvel[:, :3],
+            robot_kp["body_pos_w"], robot_kp["body_quat_w"], self._anchor_kp,
+            ref_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp],
+        )
+        n, dev = self.batch_size, self.device
+        if info is None:
+            info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
+        info_td = TensorDict(
+            {k: (v.unsqueeze(-1) if k in INFO_BOOL_KEYS else v.float()) for k, v in info.items()}, batch_size=n, device=dev
+        )
+        return TensorDict(
+            {
+                keys.PROPRIO: torch.nan_to_num(proprio, nan=0.0, posinf=0.0, neginf=0.0),
+                keys.COMMAND: ref["command"],
+                keys.PRIVILEGED: torch.nan_to_num(priv, nan=0.0, posinf=0.0, neginf=0.0),
+                keys.MOTION_CLIP: self.clip.clone(),
+                keys.MOTION_FRAME: self.frame.clone(),
+                keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
+                "info": info_td,
+            },
+            batch_size=n, device=dev,
+        )
+
+    # ------------------------------------------------------------------ curriculum and utilities
+    def set_assist_scale(self, scale: float) -> None:
+        """Anneal factor of the fall-recovery assist force (1 at the start of training → ~0)."""
+        self.assist_scale = float(scale)
+
+    def config_dict(self) -> dict:
+        return asdict(self.config)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        if hasattr(self, "sim"):
+            self.sim.close()
+        try:
+            super().close(raise_if_closed=raise_if_closed)
+        except TypeError:  # older torchrl signature
+            super().close()
