@@ -105,6 +105,9 @@ class DomainRandomizationConfig:
 class G1TrackingEnvConfig:
     decimation: int = g1.DECIMATION  # physics steps per control step (never "frame_skip")
     num_threads: int = 0  # simulator threads; 0 = all cores
+    # torch intra-op threads inside step/reset on CPU (0 = leave torch's setting). The env's tensors
+    # are small; on 2 loaded cores, OpenMP sync made a 256-row gather 15 ms instead of 0.02 ms.
+    torch_threads: int = 1
     # Residual action: q_target = q_ref + action_scale * clip(a, ±action_clip).
     # action_scale "beyondmimic" = 0.25 * effort / kp per joint; a float applies to all joints
     # (1.0 recovers the paper's q_tar = q_ref + a).

@@ -13,6 +13,7 @@ per-step statistics (unstable worlds, recovery outcomes, assist force).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 from dataclasses import asdict
@@ -181,8 +182,25 @@ class G1TrackingEnv(EnvBase):
         bound = torch.as_tensor(bound, device=self.device, dtype=torch.float32)
         return (torch.rand(shape, device=self.device, generator=self._rng) * 2 - 1) * bound
 
+    @contextlib.contextmanager
+    def _torch_threads(self):
+        n = self.config.torch_threads
+        if n <= 0 or self.device.type != "cpu" or torch.get_num_threads() == n:
+            yield
+            return
+        before = torch.get_num_threads()
+        torch.set_num_threads(n)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        with self._torch_threads():
+            return self._reset_impl(tensordict)
+
+    def _reset_impl(self, tensordict: TensorDictBase | None) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         ids = torch.arange(self.num_envs, device=self.device) if mask is None else mask.reshape(-1).nonzero().squeeze(-1)
         if ids.numel():
@@ -237,6 +255,10 @@ class G1TrackingEnv(EnvBase):
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with self._torch_threads():
+            return self._step_impl(tensordict)
+
+    def _step_impl(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg = self.config
         action = tensordict.get("action").to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
         q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
