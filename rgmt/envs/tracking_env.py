@@ -203,14 +203,19 @@ class G1TrackingEnv(EnvBase):
     def _reset_impl(self, tensordict: TensorDictBase | None) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         ids = torch.arange(self.num_envs, device=self.device) if mask is None else mask.reshape(-1).nonzero().squeeze(-1)
+        # Optional explicit starts (evaluation): "reset_clip" / "reset_frame" [N] in the input.
+        start = None
+        if tensordict is not None and "reset_clip" in tensordict.keys():
+            start = (tensordict.get("reset_clip").to(self.device).reshape(-1)[ids],
+                     tensordict.get("reset_frame").to(self.device).reshape(-1)[ids])
         if ids.numel():
-            self._reset_rows(ids)
+            self._reset_rows(ids, start)
         return self._observe(self.sim.state, self._reference(self.clip, self.frame), info=None)
 
-    def _reset_rows(self, ids: Tensor) -> None:
+    def _reset_rows(self, ids: Tensor, start: tuple[Tensor, Tensor] | None = None) -> None:
         cfg, r = self.config, self.config.reset
         k = ids.numel()
-        clip, frame = self.sampler.sample(k, generator=self._rng)
+        clip, frame = self.sampler.sample(k, generator=self._rng) if start is None else start
         self.clip[ids], self.frame[ids] = clip, frame
         self.start_clip[ids], self.start_frame[ids] = clip, frame
         self.episode_step[ids] = 0

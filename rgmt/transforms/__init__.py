@@ -1,0 +1,37 @@
+"""TorchRL transforms that turn the env's raw observations into the paper's policy inputs.
+
+Each is an ordinary :class:`torchrl.envs.transforms.Transform` usable with ``TransformedEnv`` /
+``Compose`` on any env that writes the keys of :mod:`rgmt.keys`:
+
+* :class:`ObservationNoise`: ``proprio`` → ``actor_proprio`` (uniform sensor noise, actor only);
+* :class:`ProprioHistory`: ``actor_proprio`` → ``proprio_history`` [K+1, D], newest last;
+* :class:`CommandWindow`: ``motion_clip``/``motion_frame`` → ``command_window`` [2L+1, 38] and
+  ``command_window_mask``, offline or streaming (causal / look-ahead / delayed);
+* :class:`CommandNoise`: the paper's Table I jitter on the window, with a settable level;
+* :func:`make_paper_transforms`: the four in the paper's order.
+
+In the paper stack, actor-only outputs are stored once per collected step (root only, not in
+``"next"``); see :mod:`rgmt.transforms.history` and :func:`torchrl_layout`.
+"""
+
+from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
+from rgmt.transforms.command_window import CommandWindow
+from rgmt.transforms.factory import TransformsConfig, find_transform, make_paper_transforms, seed_transforms
+from rgmt.transforms.history import ProprioHistory, RootOnlyOutputs, torchrl_layout
+from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
+
+__all__ = [
+    "CommandNoise",
+    "CommandNoiseConfig",
+    "CommandWindow",
+    "ObservationNoise",
+    "ObservationNoiseConfig",
+    "ProprioHistory",
+    "RootOnlyOutputs",
+    "SeededNoise",
+    "TransformsConfig",
+    "find_transform",
+    "make_paper_transforms",
+    "seed_transforms",
+    "torchrl_layout",
+]

@@ -1,0 +1,111 @@
+"""PPO for the asymmetric tracker: torchrl's ClipPPOLoss and GAE, wired, plus the adaptive KL
+learning-rate schedule that torchrl does not provide.
+
+GAE runs before the loss (DESIGN.md): ``ClipPPOLoss.in_keys`` omit the critic's ``("next", key)``
+inputs, so an asymmetric critic reading privileged keys would silently miss them inside the loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from rgmt import keys
+
+
+@dataclass
+class PPOConfig:
+    """BeyondMimic's PPO settings (rsl_rl defaults for the G1 tracking task)."""
+
+    steps_per_env: int = 24  # rollout length per env per iteration
+    epochs: int = 5
+    minibatches: int = 4
+    lr: float = 1e-3
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    value_clip: float = 0.2  # clipped value loss (same epsilon as the policy)
+    entropy_coeff: float = 0.005
+    value_coeff: float = 1.0
+    max_grad_norm: float = 1.0
+    normalize_advantage: bool = True
+    # adaptive learning rate on the measured KL (rsl_rl's "adaptive" schedule)
+    adaptive_lr: bool = True
+    target_kl: float = 0.01
+    lr_factor: float = 1.5
+    min_lr: float = 1e-5
+    max_lr: float = 1e-2
+    kl_samples: int = 4096  # samples of each minibatch used to measure the KL
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def make_ppo_loss(actor: nn.Module, critic: nn.Module, cfg: PPOConfig) -> tuple[ClipPPOLoss, GAE]:
+    """ClipPPOLoss (clipped value loss, entropy bonus, advantage normalisation) and its GAE."""
+    loss = ClipPPOLoss(
+        actor_network=actor,
+        critic_network=critic,
+        clip_epsilon=cfg.clip_epsilon,
+        entropy_bonus=cfg.entropy_coeff > 0,
+        entropy_coeff=cfg.entropy_coeff,
+        critic_coeff=cfg.value_coeff,
+        loss_critic_type="l2",
+        normalize_advantage=cfg.normalize_advantage,
+        clip_value=cfg.value_clip if cfg.value_clip > 0 else None,
+    )
+    loss.set_keys(value=keys.STATE_VALUE)
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+    gae.set_keys(value=keys.STATE_VALUE)
+    return loss, gae
+
+
+def gaussian_kl(old_loc, old_scale, new_loc, new_scale) -> torch.Tensor:
+    """KL(old ‖ new) of diagonal Gaussians, summed over action dims, mean over the batch."""
+    kl = (
+        torch.log(new_scale / old_scale)
+        + (old_scale.square() + (old_loc - new_loc).square()) / (2.0 * new_scale.square())
+        - 0.5
+    )
+    return kl.sum(-1).mean()
+
+
+class AdaptiveKLSchedule:
+    """lr ÷ factor when KL > 2·target, lr × factor when KL < target / 2 (rsl_rl's rule)."""
+
+    def __init__(self, optimizer: torch.optim.Optimizer, cfg: PPOConfig):
+        self.optimizer = optimizer
+        self.cfg = cfg
+        self.lr = cfg.lr
+
+    def step(self, kl: float) -> float:
+        c = self.cfg
+        if kl > 2.0 * c.target_kl:
+            self.lr = max(c.min_lr, self.lr / c.lr_factor)
+        elif 0.0 < kl < 0.5 * c.target_kl:
+            self.lr = min(c.max_lr, self.lr * c.lr_factor)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr
+        return self.lr
+
+    def state_dict(self) -> dict:
+        return {"lr": self.lr}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.lr = float(state["lr"])
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr
+
+
+@torch.no_grad()
+def measure_kl(actor: nn.Module, batch: TensorDictBase, max_samples: int) -> float:
+    """Exact KL between the collecting policy (``loc``/``scale`` stored in ``batch``) and ``actor``."""
+    sub = batch[:max_samples] if batch.numel() > max_samples else batch
+    old_loc, old_scale = sub.get("loc"), sub.get("scale")
+    new = actor.get_dist(sub.clone(False))
+    return float(gaussian_kl(old_loc, old_scale, new.mean, new.stddev))

@@ -1,0 +1,108 @@
+"""The paper's standard observation stack, built one way for training, evaluation and export.
+
+Order matters and is fixed here:
+
+1. :class:`ObservationNoise` ``proprio → actor_proprio`` (noise *before* the history, so the
+   history holds the observations the actor actually saw);
+2. :class:`ProprioHistory` ``actor_proprio → proprio_history`` [K+1, 93];
+3. :class:`CommandWindow` ``motion_clip, motion_frame → command_window [2L+1, 38], mask``;
+4. :class:`CommandNoise` on ``command_window`` in place (the actor's window; the critic's
+   ``command`` stays exact).
+
+The stack is built with ``root_only=True`` (``TransformsConfig.root_only``): the actor-only
+outputs are stored once per collected step, at the root, which halves the history's and the
+window's share of rollout memory against TorchRL's usual root + ``"next"`` layout (see
+:mod:`rgmt.transforms.history`; wrap ``check_env_specs`` in
+:func:`rgmt.transforms.torchrl_layout`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from torch import nn
+from torchrl.envs.transforms import Compose
+
+from rgmt.motion.library import MotionLibrary
+from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
+from rgmt.transforms.command_window import CommandWindow
+from rgmt.transforms.history import ProprioHistory
+from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
+
+__all__ = ["TransformsConfig", "make_paper_transforms", "seed_transforms", "find_transform"]
+
+
+@dataclass
+class TransformsConfig:
+    """Everything :func:`make_paper_transforms` builds from (every number a field)."""
+
+    history_length: int = 10  # K + 1 (the paper: K = 9)
+    window_half_length: int = 10  # L (the paper: 10, 21 frames)
+    lookahead: int | None = None  # streaming mode: newest available offset (None: offline window)
+    history_padding: str = "same"
+    observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
+    command_noise: CommandNoiseConfig = field(default_factory=lambda: CommandNoiseConfig(level=0.0))
+    noisy_command_key: str | None = None  # also write the noisy current command under this key
+    root_only: bool = True  # store actor-only outputs once per collected step (root, not "next")
+    seed: int | None = None
+
+
+def make_paper_transforms(
+    env=None,
+    command_noise_level: float | None = None,
+    *,
+    config: TransformsConfig | None = None,
+    library: MotionLibrary | None = None,
+    observation_noise_level: float | None = None,
+    seed: int | None = None,
+) -> Compose:
+    """The paper's transform stack as a :class:`~torchrl.envs.transforms.Compose`.
+
+    Args:
+        env: the env it will wrap (optional): its ``motion_library`` is used when ``library`` is
+            not given; with neither, :class:`CommandWindow` takes the parent env's at first use.
+        command_noise_level: Table I jitter level (default ``config.command_noise.level``, 0.0);
+            the :class:`CommandNoise` is always in the stack so sweeps can set ``level`` later.
+        config: :class:`TransformsConfig`.
+        library: the motion library for the window.
+        observation_noise_level: overrides ``config.observation_noise.level`` (default 1.0).
+        seed: seeds the noise transforms (``seed``, ``seed + 1``); default ``config.seed``.
+
+    Example:
+        >>> env = TransformedEnv(base_env, make_paper_transforms(base_env, command_noise_level=2.0))
+    """
+    cfg = config if config is not None else TransformsConfig()
+    if library is None and env is not None:
+        library = getattr(env, "motion_library", None)
+    seed = cfg.seed if seed is None else seed
+    stack = Compose(
+        ObservationNoise(cfg.observation_noise, level=observation_noise_level, root_only=cfg.root_only),
+        ProprioHistory(cfg.history_length, padding=cfg.history_padding, root_only=cfg.root_only),
+        CommandWindow(library, cfg.window_half_length, lookahead=cfg.lookahead, root_only=cfg.root_only),
+        CommandNoise(
+            command_noise_level,
+            config=cfg.command_noise,
+            current_key=cfg.noisy_command_key,
+            root_only=cfg.root_only,
+        ),
+    )
+    if seed is not None:
+        seed_transforms(stack, seed)
+    return stack
+
+
+def seed_transforms(module: nn.Module, seed: int) -> int:
+    """Seed every noise transform in ``module`` (an env, a ``Compose`` or one transform) with
+    consecutive seeds from ``seed``; returns the next free seed."""
+    for m in module.modules():
+        if isinstance(m, SeededNoise):
+            seed = m.set_seed(seed)
+    return seed
+
+
+def find_transform(module: nn.Module, cls: type):
+    """The first transform of type ``cls`` inside ``module`` (e.g. to set ``CommandNoise.level``)."""
+    for m in module.modules():
+        if isinstance(m, cls):
+            return m
+    raise LookupError(f"no {cls.__name__} in {type(module).__name__}")
