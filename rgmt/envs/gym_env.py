@@ -47,17 +47,6 @@ ENV_ID = "rgmt/G1Tracking-v0"
 OBS_KEYS = (keys.PROPRIO, keys.COMMAND, keys.PRIVILEGED)
 
 
-class _FixedStart:
-    """A one-shot start sampler: every sampled start is (clip, frame)."""
-
-    def __init__(self, clip: int, frame: int, device):
-        self.clip, self.frame, self.device = int(clip), int(frame), device
-
-    def sample(self, n: int, generator=None):
-        full = lambda v: torch.full((n,), v, dtype=torch.long, device=self.device)  # noqa: E731
-        return full(self.clip), full(self.frame)
-
-
 class G1TrackingGymEnv(gymnasium.Env):
     """One G1 tracking reference motions, as a ``gymnasium.Env`` (see the module docstring).
 
@@ -146,14 +135,12 @@ class G1TrackingGymEnv(gymnasium.Env):
             length = int(lib.clip_length[clip])
             if not 0 <= frame < length:
                 raise IndexError(f"frame {frame} out of range [0, {length}) for clip {clip}")
-            start = _FixedStart(clip, frame, self.env.device)
-        sampler = self.env.sampler
-        try:
-            if start is not None:
-                self.env.sampler = start
-            td = self.env.reset()
-        finally:
-            self.env.sampler = sampler
+            dev = self.env.device
+            start = TensorDict(
+                {"reset_clip": torch.tensor([clip], device=dev), "reset_frame": torch.tensor([frame], device=dev)},
+                batch_size=[1], device=dev,
+            )
+        td = self.env.reset(start)
         return self._obs(td), self._info(td, with_terms=False)
 
     def step(self, action):
