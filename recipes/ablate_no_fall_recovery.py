@@ -1,0 +1,19 @@
+"""Ablation: the full model trained without the fall-recovery curriculum (no fallen starts, no
+assist force, no suppressed terminations). Flags as in train_full.py (--help)."""
+
+import sys
+
+from rgmt.training import TrainConfig, run_recipe
+
+
+def defaults() -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.run.name = "ablate_no_fall_recovery"
+    cfg.arch.history_encoder = "causal_transformer"
+    cfg.arch.command_encoder = "cross_attention"
+    cfg.env.fall_recovery.enabled = False
+    return cfg
+
+
+if __name__ == "__main__":
+    run_recipe(defaults(), sys.argv[1:], __doc__)

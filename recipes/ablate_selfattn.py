@@ -1,0 +1,19 @@
+"""Ablation: self-attention command encoder (pooled over the window, not conditioned on h_t)
+instead of the dynamics-conditioned cross-attention. Flags as in train_full.py (--help)."""
+
+import sys
+
+from rgmt.training import TrainConfig, run_recipe
+
+
+def defaults() -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.run.name = "ablate_selfattn"
+    cfg.arch.history_encoder = "causal_transformer"
+    cfg.arch.command_encoder = "self_attention"
+    cfg.env.fall_recovery.enabled = True
+    return cfg
+
+
+if __name__ == "__main__":
+    run_recipe(defaults(), sys.argv[1:], __doc__)

@@ -1,0 +1,24 @@
+"""RGMT, full model: causal-transformer history encoder + dynamics-conditioned cross-attention
+command encoder + fall-recovery curriculum.
+
+    python recipes/train_full.py                      # cpu preset, bundled clips, minutes
+    python recipes/train_full.py --preset paper --motions data/ --device cuda
+    python recipes/train_full.py --help               # every config field is a flag
+"""
+
+import sys
+
+from rgmt.training import TrainConfig, run_recipe
+
+
+def defaults() -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.run.name = "train_full"
+    cfg.arch.history_encoder = "causal_transformer"
+    cfg.arch.command_encoder = "cross_attention"
+    cfg.env.fall_recovery.enabled = True
+    return cfg
+
+
+if __name__ == "__main__":
+    run_recipe(defaults(), sys.argv[1:], __doc__)

@@ -1,0 +1,12 @@
+"""Training: configs with command-line overrides, the PPO trainer, checkpoints and logging."""
+
+from rgmt.training.config import PRESETS, ArchitectureConfig, RunConfig, TrainConfig, parse_config
+from rgmt.training.trainer import Trainer
+
+__all__ = ["TrainConfig", "RunConfig", "ArchitectureConfig", "PRESETS", "parse_config", "Trainer", "run_recipe"]
+
+
+def run_recipe(defaults: TrainConfig, argv=None, description: str = "") -> dict:
+    """What every recipe does: parse presets and flags over its defaults, train, summarise."""
+    cfg, ns = parse_config(argv, defaults, description)
+    return Trainer(cfg, resume=ns.resume).train()

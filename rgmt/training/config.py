@@ -1,0 +1,252 @@
+"""The training configuration: one dataclass per component, presets, and command-line overrides.
+
+Every field of every section is a flag named by its path (``--ppo.lr 3e-4``,
+``--env.reward.body_pos_sigma 0.25``, ``--run.num-envs`` is spelt ``--run.num_envs``). Presets
+set a consistent group of fields first; flags override them; the resolved config is saved in the
+run folder and in every checkpoint, and ``TrainConfig.from_dict`` rebuilds it for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, get_args, get_origin, get_type_hints
+
+from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.modules.actor_critic import ModelConfig
+from rgmt.objectives.curriculum import CurriculumConfig
+from rgmt.objectives.ppo import PPOConfig
+from rgmt.transforms import TransformsConfig
+
+
+@dataclass
+class RunConfig:
+    """What to train on, where, for how long, and what to write."""
+
+    name: str = "train"
+    run_dir: str = ""  # "" = runs/<name>-<timestamp>
+    motions: tuple[str, ...] = ()  # files/folders/.pt library; () = the bundled clips
+    device: str = "cpu"
+    seed: int = 0
+    num_envs: int = 128
+    iterations: int = 300
+    checkpoint_every: int = 50
+    logger: str = "wandb"  # wandb | csv | none
+    wandb_mode: str = "offline"  # offline needs no account; "online" to sync
+    wandb_project: str = "rgmt"
+    progress: bool = True
+    evaluate: bool = True  # success / MPJPE vs the zero-residual policy at the end
+    eval_episodes_per_clip: int = 2
+    eval_max_steps: int = 500
+    torch_threads: int = 0  # 0 = torch's default
+
+
+@dataclass
+class ArchitectureConfig:
+    """Which encoders the actor uses (names from rgmt.modules)."""
+
+    history_encoder: str = "causal_transformer"
+    command_encoder: str = "cross_attention"
+
+
+@dataclass
+class TrainConfig:
+    run: RunConfig = field(default_factory=RunConfig)
+    arch: ArchitectureConfig = field(default_factory=ArchitectureConfig)
+    env: G1TrackingEnvConfig = field(default_factory=G1TrackingEnvConfig)
+    transforms: TransformsConfig = field(default_factory=TransformsConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=False)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        return _from_dict(cls, data)
+
+
+# --------------------------------------------------------------------------------------- presets
+def preset_smoke(cfg: TrainConfig) -> None:
+    """Seconds: for tests and for checking an installation."""
+    cfg.run.num_envs = 4
+    cfg.run.iterations = 2
+    cfg.run.checkpoint_every = 1
+    cfg.run.eval_episodes_per_clip = 1
+    cfg.run.eval_max_steps = 20
+    cfg.ppo.steps_per_env = 8
+    cfg.ppo.epochs = 1
+    cfg.ppo.minibatches = 2
+    cfg.model.n_embd = 32
+    cfg.model.history_heads = 2
+    cfg.model.command_heads = 2
+    cfg.model.actor_hidden = (64, 64)
+    cfg.model.critic_hidden = (64, 64)
+
+
+def preset_cpu(cfg: TrainConfig) -> None:
+    """The default: about 15 minutes on 2 CPU cores with the bundled clips.
+
+    The paper's architecture at half width (n_embd 64; the learner's forward/backward pass is what
+    limits a CPU run: ~4 s of 6 per iteration at full width), 256 envs, 150 iterations.
+    """
+    cfg.run.num_envs = 256
+    cfg.run.iterations = 150
+    cfg.run.checkpoint_every = 50
+    m = cfg.model
+    m.n_embd = 64
+    m.history_token_hidden = m.command_token_hidden = m.command_dyn_hidden = 64
+    m.history_mlp_hidden = m.command_mlp_hidden = 256
+    m.actor_hidden = (256, 128)
+    m.critic_hidden = (256, 128)
+
+
+def preset_paper(cfg: TrainConfig) -> None:
+    """The paper's scale: 5,680 parallel envs on one GPU, K = 9, L = 10."""
+    cfg.run.num_envs = 5680
+    cfg.run.iterations = 30000
+    cfg.run.checkpoint_every = 500
+    cfg.run.device = "cuda"
+    cfg.env.domain_randomization.enabled = True
+
+
+PRESETS = {"smoke": preset_smoke, "cpu": preset_cpu, "paper": preset_paper}
+
+
+# --------------------------------------------------------------------------------------- CLI
+def _is_dataclass_type(tp) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _parse_bool(text: str) -> bool:
+    t = text.strip().lower()
+    if t in ("1", "true", "yes", "on"):
+        return True
+    if t in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected a boolean (true/false), got {text!r}")
+
+
+def _scalar_parser(tp) -> typing.Callable[[str], Any]:
+    if tp is bool:
+        return _parse_bool
+    if tp in (int, float, str):
+        return tp
+    args = get_args(tp)
+    if get_origin(tp) in (typing.Union, types.UnionType):
+        kinds = [a for a in args if a is not type(None)]
+
+        def parse(text: str):
+            if type(None) in args and text.lower() in ("none", "null"):
+                return None
+            for k in (bool, int, float):
+                if k in kinds:
+                    try:
+                        return _scalar_parser(k)(text)
+                    except (ValueError, argparse.ArgumentTypeError):
+                        pass
+            if str in kinds:
+                return text
+            raise argparse.ArgumentTypeError(f"cannot parse {text!r} as {tp}")
+
+        return parse
+    raise TypeError(f"unsupported config field type {tp}")
+
+
+def _fields(cls) -> list[tuple[str, Any, Any]]:
+    hints = get_type_hints(cls)
+    return [(f.name, hints[f.name], f) for f in dataclasses.fields(cls)]
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str = "") -> None:
+    """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``."""
+    for name, tp, _ in _fields(type(cfg)):
+        value = getattr(cfg, name)
+        path = f"{prefix}{name}"
+        if _is_dataclass_type(tp):
+            add_config_arguments(parser, value, prefix=path + ".")
+            continue
+        origin = get_origin(tp)
+        if origin in (tuple, list):
+            elem = get_args(tp)[0] if get_args(tp) else str
+            parser.add_argument(f"--{path}", nargs="*", type=_scalar_parser(elem), default=None,
+                                metavar=elem.__name__.upper(), help=f"(default: {' '.join(map(str, value)) or 'none'})")
+        else:
+            parser.add_argument(f"--{path}", type=_scalar_parser(tp), default=None, metavar="VALUE",
+                                help=f"(default: {value})")
+
+
+def apply_overrides(cfg: Any, namespace: argparse.Namespace, prefix: str = "") -> list[str]:
+    """Write every flag that was given into ``cfg``; returns the overridden paths."""
+    changed = []
+    for name, tp, _ in _fields(type(cfg)):
+        path = f"{prefix}{name}"
+        if _is_dataclass_type(tp):
+            changed += apply_overrides(getattr(cfg, name), namespace, prefix=path + ".")
+            continue
+        value = getattr(namespace, path, None)
+        if value is None:
+            continue
+        if get_origin(tp) in (tuple, list):
+            value = tuple(value) if get_origin(tp) is tuple else list(value)
+        setattr(cfg, name, value)
+        changed.append(path)
+    return changed
+
+
+def _from_dict(cls, data: dict):
+    kwargs = {}
+    for name, tp, _ in _fields(cls):
+        if name not in data:
+            continue
+        value = data[name]
+        if _is_dataclass_type(tp):
+            value = _from_dict(tp, value)
+        elif get_origin(tp) is tuple and isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def build_parser(description: str, defaults: TrainConfig) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="group of defaults applied before the flags")
+    p.add_argument("--motions", nargs="+", default=None, metavar="PATH",
+                   help="motion files or folders (any supported format) or a saved library .pt; default: bundled clips")
+    p.add_argument("--run-dir", default=None, help="run folder (default runs/<recipe>-<timestamp>; checkpoints in DIR/checkpoints/)")
+    p.add_argument("--device", default=None, help="cpu or cuda (same as --run.device)")
+    p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue the run saved in this checkpoint")
+    add_config_arguments(p, defaults)
+    return p
+
+
+def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str = "") -> tuple[TrainConfig, argparse.Namespace]:
+    """Recipe defaults → preset → flags. Returns the resolved config and the parsed namespace."""
+    parser = build_parser(description, defaults)
+    ns = parser.parse_args(argv)
+    cfg = TrainConfig.from_dict(defaults.to_dict())
+    PRESETS[ns.preset](cfg)
+    _reapply_recipe_choices(cfg, defaults)
+    apply_overrides(cfg, ns)
+    if ns.motions is not None:
+        cfg.run.motions = tuple(ns.motions)
+    if ns.run_dir is not None:
+        cfg.run.run_dir = ns.run_dir
+    if ns.device is not None:
+        cfg.run.device = ns.device
+    return cfg, ns
+
+
+def _reapply_recipe_choices(cfg: TrainConfig, recipe: TrainConfig) -> None:
+    """A preset sets sizes and scale; the recipe's component choices always win over it."""
+    cfg.arch = dataclasses.replace(recipe.arch)
+    cfg.run.name = recipe.run.name
+    cfg.env.fall_recovery.enabled = recipe.env.fall_recovery.enabled

@@ -1,0 +1,44 @@
+"""The env a recipe trains or evaluates on: G1TrackingEnv + StepCounter + the paper's transforms."""
+
+from __future__ import annotations
+
+import copy
+
+from torchrl.envs import Compose, StepCounter, TransformedEnv
+
+from rgmt.envs import G1TrackingEnv, G1TrackingEnvConfig
+from rgmt.motion.library import MotionLibrary
+from rgmt.transforms import TransformsConfig, make_paper_transforms
+
+
+def make_env(
+    library: MotionLibrary,
+    num_envs: int,
+    env_config: G1TrackingEnvConfig,
+    transforms_config: TransformsConfig,
+    device: str = "cpu",
+    seed: int = 0,
+) -> TransformedEnv:
+    base = G1TrackingEnv(library, num_envs=num_envs, device=device, config=env_config, seed=seed)
+    tcfg = copy.deepcopy(transforms_config)
+    if tcfg.seed is None:
+        tcfg.seed = seed
+    stack = make_paper_transforms(base, config=tcfg)
+    return TransformedEnv(base, Compose(StepCounter(), *stack.transforms))
+
+
+def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfig:
+    """Deterministic tracking from the clip start: no start noise, pushes or randomisation, and no
+    early terminations (falls are measured with the paper's criterion instead); fall recovery may
+    still act on the policy's side, but no env starts fallen."""
+    cfg = copy.deepcopy(env_config)
+    r = cfg.reset
+    r.pos_xy = r.pos_z = r.rot_roll_pitch = r.rot_yaw = 0.0
+    r.lin_vel_xy = r.lin_vel_z = r.ang_vel_roll_pitch = r.ang_vel_yaw = r.joint_pos = 0.0
+    r.adaptive_sampling = False
+    cfg.fall_recovery.enabled = False
+    cfg.domain_randomization.enabled = False
+    t = cfg.termination
+    t.anchor_height_threshold = t.orientation_threshold = t.end_effector_height_threshold = float("inf")
+    t.episode_length_s = 1e9
+    return cfg

@@ -1,0 +1,135 @@
+"""Training: recipes run end to end, exact resume, adaptive lr, curriculum, config overrides."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, CurriculumConfig, PPOConfig, gaussian_kl
+from rgmt.training import Trainer, TrainConfig, parse_config
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+RECIPE_NAMES = ["train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fall_recovery", "train_mlp_baseline"]
+
+
+def recipe_defaults(name: str) -> TrainConfig:
+    spec = importlib.util.spec_from_file_location(name, RECIPES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.defaults()
+
+
+def smoke_args(tmp_path, *extra):
+    return ["--preset", "smoke", "--run-dir", str(tmp_path), "--run.logger", "none", "--run.progress", "false", *extra]
+
+
+@pytest.mark.parametrize("name", RECIPE_NAMES)
+def test_every_recipe_runs_a_smoke_training(name, tmp_path):
+    cfg, _ = parse_config(smoke_args(tmp_path, "--run.eval_max_steps", "10"), recipe_defaults(name))
+    summary = Trainer(cfg, quiet=True).train()
+    assert summary["iterations"] == 2
+    assert (tmp_path / "checkpoints" / "last.pt").is_file()
+    assert (tmp_path / "checkpoints" / "iter_000001.pt").is_file()
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["arch"] == recipe_defaults(name).to_dict()["arch"]
+    assert (tmp_path / "learning_curves.png").is_file()
+    ev = json.loads((tmp_path / "evaluation.json").read_text())
+    assert set(ev) == {"trained", "zero_residual"} and len(ev["trained"]["per_clip"]) == 7
+    ckpt = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)
+    assert {"actor", "critic", "optimizer", "lr_schedule", "curriculum", "rng", "config", "iteration"} <= set(ckpt)
+
+
+def test_wandb_offline_logging(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    cfg, _ = parse_config(["--preset", "smoke", "--run-dir", str(tmp_path), "--run.iterations", "1",
+                           "--run.evaluate", "false", "--run.progress", "false"], recipe_defaults("train_full"))
+    assert cfg.run.logger == "wandb"
+    Trainer(cfg, quiet=True).train()
+    assert any((tmp_path / "wandb").glob("offline-run-*"))
+
+
+def test_resume_reproduces_the_next_iteration(tmp_path):
+    args = ["--run.iterations", "3", "--run.checkpoint_every", "2", "--run.evaluate", "false"]
+    cfg, _ = parse_config(smoke_args(tmp_path / "a", *args), recipe_defaults("train_full"))
+    Trainer(cfg, quiet=True).train()
+    full = json.loads((tmp_path / "a" / "history.json").read_text())
+    resumed = Trainer(None, resume=tmp_path / "a" / "checkpoints" / "iter_000002.pt", quiet=True)
+    assert resumed.iteration == 2
+    resumed.run_dir = tmp_path / "b"
+    (resumed.run_dir / "checkpoints").mkdir(parents=True)
+    resumed.train()
+    again = json.loads((tmp_path / "b" / "history.json").read_text())
+    for key in ("loss/objective", "loss/critic", "ppo/kl", "train/reward"):
+        assert dict(map(tuple, again[key]))[3] == dict(map(tuple, full[key]))[3], key
+
+
+def test_adaptive_lr_moves_the_right_way():
+    cfg = PPOConfig(lr=1e-3, target_kl=0.01)
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    sched = AdaptiveKLSchedule(opt, cfg)
+    assert sched.step(0.05) == pytest.approx(1e-3 / 1.5)  # KL too large: smaller steps
+    assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 / 1.5)
+    sched.step(0.001)  # KL too small: larger steps
+    assert sched.lr == pytest.approx(1e-3)
+    sched.step(0.01)  # within [target/2, 2 target]: unchanged
+    assert sched.lr == pytest.approx(1e-3)
+    for _ in range(100):
+        sched.step(1.0)
+    assert sched.lr == cfg.min_lr
+
+
+def test_gaussian_kl():
+    loc, scale = torch.zeros(4, 3), torch.ones(4, 3)
+    assert gaussian_kl(loc, scale, loc, scale).item() == pytest.approx(0.0)
+    # KL(N(0,1) || N(1,1)) = 0.5 per dim
+    assert gaussian_kl(loc, scale, loc + 1, scale).item() == pytest.approx(1.5)
+
+
+def test_assist_anneal_reaches_its_final_value():
+    class Env:
+        scale = None
+
+        def set_assist_scale(self, s):
+            self.scale = s
+
+    env = Env()
+    cur = AssistForceCurriculum(CurriculumConfig(assist_start=1.0, assist_end=0.01, assist_end_progress=0.8))
+    cur.update(0.0, env)
+    assert env.scale == pytest.approx(1.0)
+    cur.update(0.4, env)
+    assert env.scale == pytest.approx(0.505)
+    cur.update(0.8, env)
+    assert env.scale == pytest.approx(0.01)
+    cur.update(1.0, env)
+    assert env.scale == pytest.approx(0.01)
+
+
+def test_config_overrides_reach_the_components(tmp_path):
+    cfg, _ = parse_config(smoke_args(tmp_path, "--ppo.lr", "3e-4", "--env.reward.body_pos_sigma", "0.25",
+                                     "--model.n_embd", "16", "--ppo.adaptive_lr", "false", "--run.num_envs", "3",
+                                     "--env.fall_recovery.probability", "0.5", "--transforms.command_noise.level", "2.0"),
+                          recipe_defaults("train_full"))
+    tr = Trainer(cfg, quiet=True)
+    assert tr.optimizer.param_groups[0]["lr"] == pytest.approx(3e-4)
+    assert tr.base_env.config.reward.body_pos_sigma == 0.25
+    assert tr.base_env.config.fall_recovery.probability == 0.5
+    assert tr.base_env.num_envs == 3
+    from rgmt.transforms import CommandNoise, find_transform
+
+    assert find_transform(tr.env.transform, CommandNoise).level == 2.0
+    from rgmt.modules import actor_net
+
+    assert actor_net(tr.actor).history_encoder.out_dim == 16
+    assert not cfg.ppo.adaptive_lr
+    tr.collector.shutdown()
+
+
+def test_help_lists_every_field(capsys):
+    with pytest.raises(SystemExit):
+        parse_config(["--help"], recipe_defaults("train_full"))
+    out = capsys.readouterr().out
+    for flag in ("--ppo.lr", "--env.reward.body_pos_sigma", "--model.n_embd", "--run.num_envs", "--transforms.command_noise.level",
+                 "--env.fall_recovery.window_s", "--curriculum.assist_end", "--resume", "--motions", "--run-dir", "--preset"):
+        assert flag in out, flag
