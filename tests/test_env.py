@@ -210,3 +210,27 @@ def test_termination_functions():
     assert term.end_effector_height_error(ee, ee_ref, 0.25).item() is True
     assert term.fell(torch.tensor([[0, 0, 0.5]]), torch.tensor([[0, 0, 0.75]])).item() is True
     assert term.fell(torch.tensor([[0, 0, 0.6]]), torch.tensor([[0, 0, 0.75]])).item() is False
+
+
+def test_partial_reset_through_the_paper_stack_keeps_other_rows(stand_library):
+    from torchrl.envs import TransformedEnv
+
+    from rgmt.transforms import make_paper_transforms
+
+    base = G1TrackingEnv(stand_library, num_envs=4, seed=0)
+    env = TransformedEnv(base, make_paper_transforms(base))
+    td = env.reset()
+    for _ in range(4):
+        _, td = env.step_and_maybe_reset(zero_policy(td))
+    before = td.clone()
+    reset = torch.tensor([[True], [False], [False], [True]])
+    out = env.reset(td.clone().set("_reset", reset))
+    keep = ~reset.squeeze(-1)
+    for key in (keys.PROPRIO, keys.PRIVILEGED, keys.COMMAND, keys.PROPRIO_HISTORY, keys.COMMAND_WINDOW, keys.ACTOR_PROPRIO):
+        assert torch.equal(out[key][keep], before[key][keep]), key
+    # reset rows: a fresh history filled with the reset observation, real observations
+    hist = out[keys.PROPRIO_HISTORY][~keep]
+    assert torch.equal(hist, hist[:, -1:].expand_as(hist))
+    assert (out[keys.PROPRIO][~keep].abs().sum(-1) > 0).all()
+    assert torch.equal(out[keys.COMMAND][~keep], base._reference(base.clip[~keep], base.frame[~keep])["command"])
+    env.close()

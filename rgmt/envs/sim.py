@@ -43,6 +43,9 @@ class SimState:
     body_ang_vel_w: Tensor  # [N, nbody-1, 3]
     contact_force: Tensor  # [N, nbody-1] norm of the external contact force on each body (N)
 
+    def rows(self, ids: Tensor) -> "SimState":
+        return SimState(**{k: v[ids] for k, v in self.__dict__.items()})
+
 
 class SimBackend(Protocol):
     num_envs: int
@@ -97,7 +100,7 @@ class MujocoCpuBackend:
         self._ctrl = np.zeros((n, model.nu))
         self._xfrc = np.zeros((n, nb, 6))
         self._use_xfrc = False
-        self._root_of_body = model.body_rootid.copy()
+        self._state: SimState | None = None
         threads = num_threads or min(os.cpu_count() or 1, n)
         self.num_threads = max(1, min(int(threads), n))
         self._chunks = [c for c in np.array_split(np.arange(n), self.num_threads) if len(c)]
@@ -123,7 +126,6 @@ class MujocoCpuBackend:
         return sum(d.warning[w].number for w in self._BAD_WARNINGS)
 
     def _step_chunk(self, chunk: np.ndarray) -> None:
-        vmax = self.max_joint_velocity
         for i in chunk:
             d, m = self.datas[i], self.models[i]
             d.ctrl[:] = self._ctrl[i]
@@ -133,13 +135,9 @@ class MujocoCpuBackend:
             for _ in range(self.decimation):
                 mujoco.mj_step(m, d)
             mujoco.mj_rnePostConstraint(m, d)  # fills cfrc_ext (contact forces per body)
-            # MuJoCo silently resets a world whose state or accelerations went bad; catch that too.
-            self._bad[i] = (
-                self._warnings(d) != warned
-                or not np.isfinite(d.qpos).all()
-                or not np.isfinite(d.qvel).all()
-                or np.abs(d.qvel).max() > vmax
-            )
+            # MuJoCo silently resets a world whose state or accelerations went bad; catch that too
+            # (NaN / exploding velocities are checked for all worlds at once in step()).
+            self._bad[i] = self._warnings(d) != warned
             self._read(i)
 
     def _forward_chunk(self, ids: np.ndarray) -> None:
@@ -163,6 +161,7 @@ class MujocoCpuBackend:
             self._read(i)
 
     def _map(self, fn, items: Sequence) -> None:
+        self._state = None  # every call that runs workers changes the worlds
         for _ in self._pool.map(fn, items):
             pass
 
@@ -176,24 +175,35 @@ class MujocoCpuBackend:
         if xfrc is not None:
             self._xfrc[:] = xfrc.detach().to("cpu", torch.float64).numpy()
         self._map(self._step_chunk, self._chunks)
-        return torch.from_numpy(self._bad.copy()).to(self.device)
+        bad = self._bad | ~np.isfinite(self._qpos).all(1) | ~np.isfinite(self._qvel).all(1)
+        bad |= np.abs(np.nan_to_num(self._qvel, nan=0.0)).max(1) > self.max_joint_velocity
+        return torch.from_numpy(bad).to(self.device)
 
     def forward(self, env_ids) -> None:
         ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
         if len(ids):
             self._map(self._forward_chunk, self._split(ids))
 
-    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None:
-        ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
-        q = qpos.detach().to("cpu", torch.float64).numpy()
-        v = qvel.detach().to("cpu", torch.float64).numpy()
+    def _set_chunk(self, args) -> None:
+        ids, q, v, reset = args
         for k, i in enumerate(ids):
-            d = self.datas[i]
+            d, m = self.datas[i], self.models[i]
             if reset:
-                mujoco.mj_resetData(self.models[i], d)  # clears warm starts, warnings, applied forces
+                mujoco.mj_resetData(m, d)  # clears warm starts, warnings, applied forces
             d.qpos[:] = q[k]
             d.qvel[:] = v[k]
-        self.forward(ids)
+            mujoco.mj_forward(m, d)
+            mujoco.mj_rnePostConstraint(m, d)
+            self._read(i)
+
+    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None:
+        ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
+        if not len(ids):
+            return
+        q = qpos.detach().to("cpu", torch.float64).numpy()
+        v = qvel.detach().to("cpu", torch.float64).numpy()
+        parts = np.array_split(np.arange(len(ids)), min(self.num_threads, len(ids)))
+        self._map(self._set_chunk, [(ids[p], q[p], v[p], reset) for p in parts if len(p)])
 
     def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int) -> None:
         ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
@@ -205,6 +215,12 @@ class MujocoCpuBackend:
 
     @property
     def state(self) -> SimState:
+        """Batched state, converted once per change of the worlds (cached until the next change)."""
+        if self._state is None:
+            self._state = self._convert_state()
+        return self._state
+
+    def _convert_state(self) -> SimState:
         dev, f32 = self.device, torch.float32
         t = lambda a: torch.from_numpy(a).to(dev, f32)  # noqa: E731
         xpos = t(self._xpos[:, 1:])

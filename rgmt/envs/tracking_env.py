@@ -210,7 +210,9 @@ class G1TrackingEnv(EnvBase):
                      tensordict.get("reset_frame").to(self.device).reshape(-1)[ids])
         if ids.numel():
             self._reset_rows(ids, start)
-        return self._observe(self.sim.state, self._reference(self.clip, self.frame), info=None)
+        if ids.numel() == self.num_envs:
+            return self._observe(self.sim.state, self._reference(self.clip, self.frame), info=None)
+        return self._observe_reset(ids)
 
     def _reset_rows(self, ids: Tensor, start: tuple[Tensor, Tensor] | None = None) -> None:
         cfg, r = self.config, self.config.reset
@@ -333,16 +335,7 @@ class G1TrackingEnv(EnvBase):
 
     # ------------------------------------------------------------------ observations
     def _observe(self, state, ref: TensorDict, info: dict | None) -> TensorDict:
-        robot_kp = self._robot_keypoints(state)
-        ref_kp = self._ref_keypoints(ref)
-        root_quat = state.qpos[:, 3:7]
-        proprio = obs_terms.proprioception(root_quat, state.qvel[:, 3:6], state.qpos[:, 7:], state.qvel[:, 6:],
-                                           self.default_joint_pos, self.last_action)
-        priv = obs_terms.privileged(
-            ref["root_pos"][:, 2], state.qpos[:, :3], root_quat, state.qvel[:, :3],
-            robot_kp["body_pos_w"], robot_kp["body_quat_w"], self._anchor_kp,
-            ref_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp],
-        )
+        proprio, priv = self._obs_terms(state, ref, self.last_action)
         n, dev = self.batch_size, self.device
         if info is None:
             info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
@@ -351,15 +344,52 @@ class G1TrackingEnv(EnvBase):
         )
         return TensorDict(
             {
-                keys.PROPRIO: torch.nan_to_num(proprio, nan=0.0, posinf=0.0, neginf=0.0),
+                keys.PROPRIO: proprio,
                 keys.COMMAND: ref["command"],
-                keys.PRIVILEGED: torch.nan_to_num(priv, nan=0.0, posinf=0.0, neginf=0.0),
+                keys.PRIVILEGED: priv,
                 keys.MOTION_CLIP: self.clip.clone(),
                 keys.MOTION_FRAME: self.frame.clone(),
                 keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
                 "info": info_td,
             },
             batch_size=n, device=dev,
+        )
+
+    def _obs_terms(self, state, ref: TensorDict, last_action: Tensor) -> tuple[Tensor, Tensor]:
+        """Clean proprioception and privileged observation (NaN-safe) for the rows in ``state``."""
+        robot_kp = self._robot_keypoints(state)
+        ref_kp = self._ref_keypoints(ref)
+        root_quat = state.qpos[:, 3:7]
+        proprio = obs_terms.proprioception(root_quat, state.qvel[:, 3:6], state.qpos[:, 7:], state.qvel[:, 6:],
+                                           self.default_joint_pos, last_action)
+        priv = obs_terms.privileged(
+            ref["root_pos"][:, 2], state.qpos[:, :3], root_quat, state.qvel[:, :3],
+            robot_kp["body_pos_w"], robot_kp["body_quat_w"], self._anchor_kp,
+            ref_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp],
+        )
+        clean = lambda x: torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)  # noqa: E731
+        return clean(proprio), clean(priv)
+
+    def _observe_reset(self, ids: Tensor) -> TensorDict:
+        """Reset output: observations computed for the reset rows only. TorchRL keeps the other
+        rows from the caller's tensordict, so they are left at zero here."""
+        state = self.sim.state.rows(ids)
+        ref = self._reference(self.clip[ids], self.frame[ids])
+        proprio, priv = self._obs_terms(state, ref, self.last_action[ids])
+        n, dev = self.num_envs, self.device
+        full = lambda x: torch.zeros((n,) + x.shape[1:], dtype=x.dtype, device=dev).index_copy_(0, ids, x)  # noqa: E731
+        info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, 1, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
+        return TensorDict(
+            {
+                keys.PROPRIO: full(proprio),
+                keys.COMMAND: full(ref["command"]),
+                keys.PRIVILEGED: full(priv),
+                keys.MOTION_CLIP: self.clip.clone(),
+                keys.MOTION_FRAME: self.frame.clone(),
+                keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
+                "info": TensorDict(info, batch_size=[n], device=dev),
+            },
+            batch_size=[n], device=dev,
         )
 
     # ------------------------------------------------------------------ curriculum and utilities

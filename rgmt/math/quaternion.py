@@ -197,13 +197,23 @@ def quat_to_matrix(q: Tensor) -> Tensor:
 
 def quat_to_tangent_normal(q: Tensor) -> Tensor:
     """Continuous 6-D orientation encoding: the first two columns of the rotation matrix."""
-    m = quat_to_matrix(q)
-    return torch.cat([m[..., :, 0], m[..., :, 1]], dim=-1)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+            2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x),
+        ],
+        dim=-1,
+    )
 
 
 def quat_error_magnitude(a: Tensor, b: Tensor) -> Tensor:
-    """Geodesic angle (rad, in [0, π]) between orientations ``a`` and ``b``."""
-    return quat_log(quat_mul(quat_conjugate(a), b)).norm(dim=-1)
+    """Geodesic angle (rad, in [0, π]) between unit orientations ``a`` and ``b``.
+
+    The scalar part of a⁻¹ ⊗ b is the dot product a · b, so the angle is 2 acos(|a · b|): one
+    reduction instead of a product and a log map (this runs every env step).
+    """
+    return 2.0 * torch.acos((a * b).sum(-1).abs().clamp(max=1.0))
 
 
 def angular_velocity_from_quats(q: Tensor, dt: float, dim: int = 0, frame: str = "world") -> Tensor:
