@@ -145,8 +145,6 @@ def test_fall_recovery_window_and_assist(stand_library):
     cfg.fall_recovery.enabled = True
     cfg.fall_recovery.probability = 1.0
     cfg.fall_recovery.window_s = 0.5  # 25 control steps
-    cfg.fall_recovery.drop_height_max = 0.3
-    cfg.fall_recovery.drop_height_min = 0.25
     env = G1TrackingEnv(stand_library, num_envs=4, config=cfg, seed=0)
     td = env.reset()
     assert td[keys.RECOVERY].all()
@@ -173,6 +171,20 @@ def test_fall_recovery_window_and_assist(stand_library):
     assert td["terminated"].squeeze(-1)[failed].all()
     env.set_assist_scale(0.0)
     assert env._external_forces() is None
+    env.close()
+
+
+def test_recovery_starts_land_in_contact_without_being_launched(stand_library):
+    cfg = quiet_config()
+    cfg.fall_recovery.enabled = True
+    cfg.fall_recovery.probability = 1.0
+    env = G1TrackingEnv(stand_library, num_envs=32, config=cfg, seed=1)
+    env.reset()
+    st = env.sim.state
+    assert (st.body_pos_w[:, :, 2].amin(1) < 0.25).all()  # every world is down on the floor
+    assert (st.qpos[:, 2] < 0.9).all()  # nobody was ejected by a start inside the floor
+    assert ((st.contact_force > 1.0).any(1)).float().mean() > 0.9
+    assert st.body_lin_vel_w[:, 0].norm(dim=-1).median() < 1.0  # mostly come to rest
     env.close()
 
 

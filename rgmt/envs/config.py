@@ -79,11 +79,13 @@ class FallRecoveryConfig:
     window_s: float = 3.0  # instability terminations suppressed for this long
     assist_force_max: float = 200.0  # N, upward force on the torso ~ U[0, max] x anneal
     assist_body: str = g1.ANCHOR_BODY
-    drop_height_min: float = 0.25  # m, pelvis height of the randomised unstable start
-    drop_height_max: float = 0.9
+    # The randomised unstable start is dropped with its lowest body origin this high above the
+    # floor (m); body origins sit inside geoms up to ~6 cm thick, so the minimum keeps it clear.
+    drop_clearance_min: float = 0.08
+    drop_clearance_max: float = 0.4
     max_tilt: float = 3.14159  # rad, roll/pitch of the start drawn in ±max_tilt
     joint_noise: float = 0.5  # rad around the reference pose
-    settle_steps: int = 60  # physics steps (0.3 s) to let it land and come to contact
+    settle_steps: int = 100  # physics steps (0.5 s): a 0.4 m drop lands after ~0.29 s, then settles
 
 
 @dataclass
