@@ -321,7 +321,7 @@ class G1TrackingEnv(EnvBase):
         info["recovery_success"] = recovered
         info["recovery_failure"] = recovery_failure
         info["fell"] = term.fell(state.qpos[:, :3], ref["root_pos"], t.fall_height_threshold)
-        out = self._observe(state, ref, info)
+        out = self._observe(state, ref, info, keypoints=(robot_kp, ref_kp))
         out.set("reward", reward.unsqueeze(-1))
         out.set("terminated", terminated.unsqueeze(-1))
         out.set("truncated", truncated.unsqueeze(-1))
@@ -340,8 +340,8 @@ class G1TrackingEnv(EnvBase):
         return xfrc
 
     # ------------------------------------------------------------------ observations
-    def _observe(self, state, ref: TensorDict, info: dict | None) -> TensorDict:
-        proprio, priv = self._obs_terms(state, ref, self.last_action)
+    def _observe(self, state, ref: TensorDict, info: dict | None, keypoints=None) -> TensorDict:
+        proprio, priv = self._obs_terms(state, ref, self.last_action, keypoints)
         n, dev = self.batch_size, self.device
         if info is None:
             info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
@@ -361,10 +361,9 @@ class G1TrackingEnv(EnvBase):
             batch_size=n, device=dev,
         )
 
-    def _obs_terms(self, state, ref: TensorDict, last_action: Tensor) -> tuple[Tensor, Tensor]:
+    def _obs_terms(self, state, ref: TensorDict, last_action: Tensor, keypoints=None) -> tuple[Tensor, Tensor]:
         """Clean proprioception and privileged observation (NaN-safe) for the rows in ``state``."""
-        robot_kp = self._robot_keypoints(state)
-        ref_kp = self._ref_keypoints(ref)
+        robot_kp, ref_kp = keypoints if keypoints is not None else (self._robot_keypoints(state), self._ref_keypoints(ref))
         root_quat = state.qpos[:, 3:7]
         proprio = obs_terms.proprioception(root_quat, state.qvel[:, 3:6], state.qpos[:, 7:], state.qvel[:, 6:],
                                            self.default_joint_pos, last_action)
