@@ -43,6 +43,14 @@ def quiet_config(**over) -> G1TrackingEnvConfig:
     return cfg
 
 
+def recovery_config() -> G1TrackingEnvConfig:
+    """Quiet, but every reset starts a fall-recovery episode."""
+    cfg = quiet_config()
+    cfg.fall_recovery.enabled = True
+    cfg.fall_recovery.probability = 1.0
+    return cfg
+
+
 def zero_policy(td):
     return td.set("action", torch.zeros(td.batch_size + (29,)))
 
@@ -141,9 +149,7 @@ def test_planted_nan_resets_only_that_env(stand_library):
 
 
 def test_fall_recovery_window_and_assist(stand_library):
-    cfg = quiet_config()
-    cfg.fall_recovery.enabled = True
-    cfg.fall_recovery.probability = 1.0
+    cfg = recovery_config()
     cfg.fall_recovery.window_s = 0.5  # 25 control steps
     env = G1TrackingEnv(stand_library, num_envs=4, config=cfg, seed=0)
     td = env.reset()
@@ -175,9 +181,7 @@ def test_fall_recovery_window_and_assist(stand_library):
 
 
 def test_recovery_starts_land_in_contact_without_being_launched(stand_library):
-    cfg = quiet_config()
-    cfg.fall_recovery.enabled = True
-    cfg.fall_recovery.probability = 1.0
+    cfg = recovery_config()
     env = G1TrackingEnv(stand_library, num_envs=32, config=cfg, seed=1)
     env.reset()
     st = env.sim.state
@@ -189,9 +193,7 @@ def test_recovery_starts_land_in_contact_without_being_launched(stand_library):
 
 
 def test_recovered_env_rejoins_the_motion(stand_library):
-    cfg = quiet_config()
-    cfg.fall_recovery.enabled = True
-    cfg.fall_recovery.probability = 1.0
+    cfg = recovery_config()
     env = G1TrackingEnv(stand_library, num_envs=2, config=cfg, seed=0)
     env.reset()
     # put world 0 back on its feet at the reference: it recovers at the next step
