@@ -96,15 +96,16 @@ def preset_cpu(cfg: TrainConfig) -> None:
     """The default: about 15 minutes on 2 CPU cores with the bundled clips.
 
     The paper's architecture at half width (n_embd 64; the learner's forward/backward pass is what
-    limits a CPU run: ~4 s of 6 per iteration at full width), 256 envs, 150 iterations, 3 PPO
+    limits a CPU run: ~4 s of 6 per iteration at full width), 256 envs, 200 iterations (~4.3 s
+    each on 2 cores, ~15 min), 3 PPO
     epochs instead of 5, and an initial action std of 0.3 instead of BeyondMimic's 1.0: with std 1
     the action-rate penalty (-0.1 |a_t - a_t-1|^2, ~ -5.8 per step at std 1) outweighs the whole
     tracking reward (at most +5), the per-step reward is negative and, at this sample budget, PPO
     learns to end episodes sooner (measured: episode length 50 -> 29 steps over 80 iterations).
     """
     cfg.run.num_envs = 256
-    cfg.run.iterations = 150
-    cfg.run.checkpoint_every = 50
+    cfg.run.iterations = 200
+    cfg.run.checkpoint_every = 100
     cfg.ppo.epochs = 3
     cfg.model.init_log_std = -1.2  # std 0.30
     m = cfg.model
