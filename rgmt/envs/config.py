@@ -82,10 +82,10 @@ class FallRecoveryConfig:
     # The randomised unstable start is dropped with its lowest body origin this high above the
     # floor (m); body origins sit inside geoms up to ~6 cm thick, so the minimum keeps it clear.
     drop_clearance_min: float = 0.08
-    drop_clearance_max: float = 0.4
+    drop_clearance_max: float = 0.25
     max_tilt: float = 3.14159  # rad, roll/pitch of the start drawn in ±max_tilt
     joint_noise: float = 0.5  # rad around the reference pose
-    settle_steps: int = 100  # physics steps (0.5 s): a 0.4 m drop lands after ~0.29 s, then settles
+    settle_steps: int = 60  # physics steps (0.3 s): a 0.25 m drop lands after ~0.23 s
 
 
 @dataclass

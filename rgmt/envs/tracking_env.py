@@ -37,7 +37,6 @@ from rgmt.envs.randomization import DomainRandomizer
 from rgmt.envs.sampling import AdaptiveStartSampler, UniformStartSampler
 from rgmt.envs.sim import MujocoCpuBackend, SimBackend
 from rgmt.math.quaternion import quat_apply, quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
-from rgmt.motion.kinematics import ForwardKinematics
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 
@@ -135,7 +134,6 @@ class G1TrackingEnv(EnvBase):
                                  cfg.reset.adaptive_kernel, cfg.reset.adaptive_kernel_decay)
             if cfg.reset.adaptive_sampling else UniformStartSampler(lib)
         )
-        self._fk = ForwardKinematics(self.model, dtype=torch.float32)
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -245,12 +243,7 @@ class G1TrackingEnv(EnvBase):
             yaw = quat_yaw(root_ref_quat[rec]) + self._uniform((m,), math.pi)
             quat[rec] = quat_from_euler_xyz(tilt[:, 0], tilt[:, 1], yaw)
             joints[rec] = (ref["joint_pos"][rec] + self._uniform((m, g1.NUM_JOINTS), fr.joint_noise)).clamp(self.joint_lower, self.joint_upper)
-            # place the pose so that its lowest body is `clearance` above the floor: no start inside it
             clearance = fr.drop_clearance_min + torch.rand(m, device=self.device, generator=self._rng) * (fr.drop_clearance_max - fr.drop_clearance_min)
-            origin = torch.zeros(m, 3, device=self.device)
-            body_pos, _ = self._fk(origin, quat[rec], joints[rec])
-            height = clearance - body_pos[..., 2].amin(-1)
-            pos[rec] = torch.cat([pos[rec][:, :2], height.unsqueeze(-1)], dim=-1)
             lin_vel[rec] = 0.0
             ang_vel_w[rec] = 0.0
             joint_vel[rec] = 0.0
@@ -258,7 +251,14 @@ class G1TrackingEnv(EnvBase):
         qvel = torch.cat([lin_vel, quat_apply_inverse(quat, ang_vel_w), joint_vel], dim=-1)
         self.sim.set_state(ids, qpos, qvel, reset=True)
         if rec.any():
-            self.sim.settle(ids[rec], joints[rec], fr.settle_steps)
+            # lift each random pose so that its lowest body is `clearance` above the floor (no
+            # start inside it), using the kinematics set_state just computed; then drop and settle
+            rid = ids[rec]
+            lowest = self.sim.state.body_pos_w[rid, :, 2].amin(-1)
+            lifted = qpos[rec].clone()
+            lifted[:, 2] += clearance - lowest
+            self.sim.set_state(rid, lifted, qvel[rec], reset=True)
+            self.sim.settle(rid, joints[rec], fr.settle_steps)
         self.recovery_env[ids] = rec
         self.recovering[ids] = rec
         self.recovery_steps[ids] = 0
