@@ -10,6 +10,7 @@ The env talks to physics only through :class:`SimBackend`, a deliberately small 
                             (``reset=True`` also clears warm starts, warnings and forces)
 ``settle(ids, ctrl, n)``    let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts)
 ``state``                   a :class:`SimState` of batched tensors on the env's device
+``state_rows(ids)``         the same for rows ``ids`` only
 =========================  ====================================================================
 
 :class:`MujocoCpuBackend` implements it with one ``MjData`` per world and a persistent thread pool
@@ -62,6 +63,8 @@ class SimBackend(Protocol):
 
     @property
     def state(self) -> SimState: ...
+
+    def state_rows(self, env_ids: Tensor) -> SimState: ...
 
 
 class MujocoCpuBackend:
@@ -220,20 +223,27 @@ class MujocoCpuBackend:
             self._state = self._convert_state()
         return self._state
 
-    def _convert_state(self) -> SimState:
+    def state_rows(self, env_ids: Tensor) -> SimState:
+        """The state of rows ``env_ids`` only (cheaper than ``state`` right after a few resets)."""
+        if self._state is not None:
+            return self._state.rows(env_ids)
+        return self._convert_state(env_ids.detach().cpu().numpy())
+
+    def _convert_state(self, rows: np.ndarray | None = None) -> SimState:
         dev, f32 = self.device, torch.float32
-        t = lambda a: torch.from_numpy(a).to(dev, f32)  # noqa: E731
-        xpos = t(self._xpos[:, 1:])
-        cvel = t(self._cvel[:, 1:])
+        sel = slice(None) if rows is None else rows
+        t = lambda a: torch.from_numpy(a[sel]).to(dev, f32)  # noqa: E731
+        xpos = t(self._xpos)[:, 1:]
+        cvel = t(self._cvel)[:, 1:]
         ang = cvel[..., :3]
         # cvel is the spatial velocity at the tree root's subtree COM; shift it to each body origin.
         lin = cvel[..., 3:] + torch.linalg.cross(ang, xpos - t(self._root_com).unsqueeze(1))
-        force = t(self._cfrc[:, 1:, 3:]).norm(dim=-1)
+        force = t(self._cfrc)[:, 1:, 3:].norm(dim=-1)
         return SimState(
             qpos=t(self._qpos),
             qvel=t(self._qvel),
             body_pos_w=xpos,
-            body_quat_w=t(self._xquat[:, 1:]),
+            body_quat_w=t(self._xquat)[:, 1:],
             body_lin_vel_w=lin,
             body_ang_vel_w=ang,
             contact_force=force,

@@ -254,7 +254,7 @@ class G1TrackingEnv(EnvBase):
             # lift each random pose so that its lowest body is `clearance` above the floor (no
             # start inside it), using the kinematics set_state just computed; then drop and settle
             rid = ids[rec]
-            lowest = self.sim.state.body_pos_w[rid, :, 2].amin(-1)
+            lowest = self.sim.state_rows(rid).body_pos_w[..., 2].amin(-1)
             lifted = qpos[rec].clone()
             lifted[:, 2] += clearance - lowest
             self.sim.set_state(rid, lifted, qvel[rec], reset=True)
@@ -378,7 +378,7 @@ class G1TrackingEnv(EnvBase):
     def _observe_reset(self, ids: Tensor) -> TensorDict:
         """Reset output: observations computed for the reset rows only. TorchRL keeps the other
         rows from the caller's tensordict, so they are left at zero here."""
-        state = self.sim.state.rows(ids)
+        state = self.sim.state_rows(ids)
         ref = self._reference(self.clip[ids], self.frame[ids])
         proprio, priv = self._obs_terms(state, ref, self.last_action[ids])
         n, dev = self.num_envs, self.device
