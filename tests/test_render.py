@@ -7,7 +7,6 @@ import importlib.util
 import gymnasium
 import numpy as np
 import pytest
-import torch
 
 import rgmt.envs  # noqa: F401 - registers rgmt/G1Tracking-v0
 from rgmt.envs import G1TrackingEnv

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Sequence
 
 import mujoco
-import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
@@ -36,7 +35,7 @@ from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import DomainRandomizer
 from rgmt.envs.sampling import AdaptiveStartSampler, UniformStartSampler
 from rgmt.envs.sim import MujocoCpuBackend, SimBackend
-from rgmt.math.quaternion import quat_apply, quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
+from rgmt.math.quaternion import quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 

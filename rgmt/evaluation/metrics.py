@@ -12,7 +12,6 @@ over valid frames and bodies.
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 

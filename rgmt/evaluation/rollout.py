@@ -15,7 +15,6 @@ from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
-from rgmt import keys
 from rgmt.evaluation import metrics
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.motion.library import MotionLibrary

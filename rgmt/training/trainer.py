@@ -13,7 +13,6 @@ the uninterrupted run's next iteration.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import time
 from datetime import datetime
