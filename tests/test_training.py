@@ -27,7 +27,7 @@ def smoke_args(tmp_path, *extra):
 
 @pytest.mark.parametrize("name", RECIPE_NAMES)
 def test_every_recipe_runs_a_smoke_training(name, tmp_path):
-    cfg, _ = parse_config(smoke_args(tmp_path, "--run.eval_max_steps", "10"), recipe_defaults(name))
+    cfg, _ = parse_config(smoke_args(tmp_path, "--run.eval_segment_s", "0.2"), recipe_defaults(name))
     summary = Trainer(cfg, quiet=True).train()
     assert summary["iterations"] == 2
     assert (tmp_path / "checkpoints" / "last.pt").is_file()

@@ -195,18 +195,36 @@ class G1TrackingEnv(EnvBase):
             torch.set_num_threads(before)
 
     # ------------------------------------------------------------------ reset
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase | None = None, reset_clip=None, reset_frame=None, **kwargs) -> TensorDictBase:
+        """Explicit starts (evaluation) are keyword arguments, ``env.reset(reset_clip=c, reset_frame=f)``
+        with ints or [N] int tensors, so they pass through ``TransformedEnv`` (which forwards reset
+        kwargs but only the reset and state keys of the input). On the bare env the same names
+        also work as keys of the input tensordict."""
+        if reset_clip is None and tensordict is not None and "reset_clip" in tensordict.keys():
+            reset_clip, reset_frame = tensordict.get("reset_clip"), tensordict.get("reset_frame", None)
         with self._torch_threads():
-            return self._reset_impl(tensordict)
+            return self._reset_impl(tensordict, reset_clip, reset_frame)
 
-    def _reset_impl(self, tensordict: TensorDictBase | None) -> TensorDictBase:
+    def _start_tensor(self, value, name: str) -> Tensor:
+        t = torch.as_tensor(0 if value is None else value, device=self.device).long().reshape(-1)
+        if t.numel() == 1:
+            t = t.expand(self.num_envs)
+        if t.numel() != self.num_envs:
+            raise ValueError(f"{name} needs one value or {self.num_envs} (one per env), got {t.numel()}")
+        return t
+
+    def _reset_impl(self, tensordict: TensorDictBase | None, reset_clip=None, reset_frame=None) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         ids = torch.arange(self.num_envs, device=self.device) if mask is None else mask.reshape(-1).nonzero().squeeze(-1)
-        # Optional explicit starts (evaluation): "reset_clip" / "reset_frame" [N] in the input.
         start = None
-        if tensordict is not None and "reset_clip" in tensordict.keys():
-            start = (tensordict.get("reset_clip").to(self.device).reshape(-1)[ids],
-                     tensordict.get("reset_frame").to(self.device).reshape(-1)[ids])
+        if reset_clip is not None:
+            clip, frame = self._start_tensor(reset_clip, "reset_clip"), self._start_tensor(reset_frame, "reset_frame")
+            lib = self.motion_library
+            if bool(((clip < 0) | (clip >= lib.num_clips)).any()):
+                raise IndexError(f"reset_clip out of range [0, {lib.num_clips})")
+            if bool(((frame < 0) | (frame >= lib.clip_length[clip])).any()):
+                raise IndexError("reset_frame beyond the end of its clip")
+            start = (clip[ids], frame[ids])
         if ids.numel():
             self._reset_rows(ids, start)
         if ids.numel() == self.num_envs:

@@ -1,112 +1,264 @@
-"""Deterministic evaluation rollouts: every clip from its first frame, metrics per clip.
+"""Deterministic evaluation rollouts over a motion set, with the paper's metrics per clip.
 
-A world that falls (the paper's criterion: root height off the reference by more than 0.2 m) is
-a failed rollout; its error metrics are averaged over the frames before the fall. Clips longer
-than ``max_steps`` control steps are evaluated on their first ``max_steps`` frames.
+Protocol (what the numbers mean)
+--------------------------------
+* Every clip is tracked from its first to its last frame. A clip longer than
+  ``EvaluationConfig.segment_s`` is split into equal consecutive **segments** of at most that
+  length; each segment is an episode that starts from the reference state at its first frame
+  (so one early fall does not hide the rest of a 4-minute clip). Segment starts are
+  ``floor(linspace(0, T - 1, n + 1))[:-1]`` with ``n = ceil((T - 1) / (segment_s · fps))``.
+* Start-state noise, pushes and domain randomisation are off, early terminations are off; fall
+  recovery is not used to start episodes but the policy is free to recover. Observation noise
+  and command noise come from the transforms config (``EvaluationConfig`` can override their
+  levels); the policy acts deterministically (the Gaussian mean).
+* An episode **fails** when the paper's criterion fires: the root height deviates from the
+  reference by more than 0.2 m. Its error metrics are averaged over the frames before the fall.
+* Per (clip, seed): success = fraction of the clip's segments without a fall; errors = means over
+  all valid frames of its segments. Per clip: mean ± std over seeds. A subset (and "all"): for
+  each seed the mean over its clips (each clip weighs the same), then mean ± std over seeds.
+
+Metric definitions: :mod:`rgmt.evaluation.metrics`.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
-from rgmt.evaluation import metrics
 from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.evaluation import metrics
+from rgmt.evaluation.policies import ZeroResidualPolicy
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 from rgmt.training.environment import evaluation_env_config, make_env
 from rgmt.transforms import TransformsConfig
 
+__all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "ZeroResidualPolicy"]
+
 METRICS = ("success", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
+_ERRORS = METRICS[1:]
 
 
-class ZeroResidualPolicy:
-    """a = 0: the PD controller tracks the reference joints on its own."""
+@dataclass
+class EvaluationConfig:
+    """How a motion set is evaluated (see the module docstring)."""
 
-    def __call__(self, td: TensorDict) -> TensorDict:
-        return td.set("action", torch.zeros(td.batch_size + (g1.NUM_JOINTS,), device=td.device))
+    segment_s: float = 10.0  # long clips are split into segments of at most this length
+    seeds: tuple[int, ...] = (0,)  # one rollout of every segment per seed (noise streams differ)
+    observation_noise_level: float | None = None  # None: the transforms config's level
+    command_noise_level: float | None = None  # None: the transforms config's level (Table I scale)
+    max_envs: int = 512  # segments are rolled out in batches of at most this many envs
+    max_segments_per_clip: int | None = None  # None: every segment (set for quick looks)
+    progress: bool = False
+
+
+@dataclass(frozen=True)
+class Segment:
+    clip: int
+    start: int  # first frame (the reset state)
+    steps: int  # control steps tracked (frames start+1 .. start+steps)
+
+
+def plan_segments(library: MotionLibrary, segment_s: float, max_per_clip: int | None = None) -> list[Segment]:
+    """Consecutive equal segments covering every clip from its first to its last frame."""
+    if not segment_s > 0:
+        raise ValueError(f"segment_s must be positive, got {segment_s}")
+    max_steps = max(1, int(round(segment_s * library.fps)))
+    out = []
+    for c, length in enumerate(library.clip_length.tolist()):
+        steps = max(1, length - 1)
+        n = max(1, math.ceil(steps / max_steps))
+        bounds = np.floor(np.linspace(0, steps, n + 1)).astype(int)
+        segs = [Segment(c, int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:])]
+        out.extend(segs[:max_per_clip] if max_per_clip else segs)
+    return out
 
 
 @dataclass
 class EvaluationResult:
+    """Episodes (segment × seed), per-clip and aggregated metrics; JSON-ready dicts."""
+
+    episodes: list[dict] = field(default_factory=list)
     per_clip: list[dict] = field(default_factory=list)
     aggregate: dict = field(default_factory=dict)
+    subsets: dict[str, dict] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
 
     def table(self, title: str = "") -> str:
-        head = f"{'clip':<36} {'success':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}"
+        head = f"{'clip':<36} {'subset':<14} {'success':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}"
         lines = ([title] if title else []) + [head, "-" * len(head)]
-        for row in self.per_clip + [dict(self.aggregate, clip="ALL (mean over clips)")]:
+        rows = self.per_clip + [dict(v, clip=f"ALL {k}", subset=f"{v['clips']} clips") for k, v in self.subsets.items()]
+        rows.append(dict(self.aggregate, clip="ALL (mean over clips)", subset=f"{len(self.per_clip)} clips"))
+        for row in rows:
             lines.append(
-                f"{row['clip'][:36]:<36} {100 * row['success']:>7.1f}% {row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} "
-                f"{row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f}"
+                f"{row['clip'][:36]:<36} {str(row.get('subset', ''))[:14]:<14} {100 * row['success']:>7.1f}% "
+                f"{row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} {row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f}"
             )
         return "\n".join(lines)
 
+    def to_dict(self) -> dict:
+        return {"meta": self.meta, "aggregate": self.aggregate, "subsets": self.subsets, "per_clip": self.per_clip, "episodes": self.episodes}
+
 
 @torch.no_grad()
+def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config, tcfg, device, seed, progress) -> list[dict]:
+    """Roll one batch of segments (one env each) and return per-episode metric sums and counts."""
+    n = len(segs)
+    env = make_env(library, n, env_config, tcfg, device=device, seed=seed)
+    base = env.base_env
+    dev = base.device
+    clip = torch.tensor([s.clip for s in segs], device=dev)
+    start = torch.tensor([s.start for s in segs], device=dev)
+    steps = torch.tensor([s.steps for s in segs], device=dev)
+    model_bodies = torch.tensor([g1.BODY_NAMES.index(b) for b in library.body_names], device=dev)
+    kp = library.body_index(g1.KEYPOINT_BODIES).to(dev)
+    root = int(library.body_index([g1.ROOT_BODY])[0])
+    zeros = lambda: torch.zeros(n, device=dev, dtype=torch.float64)  # noqa: E731
+    sums = {k: zeros() for k in _ERRORS}
+    counts = {k: zeros() for k in ("pos", "vel", "acc")}
+    alive = torch.ones(n, dtype=torch.bool, device=dev)
+    success = torch.ones(n, dtype=torch.bool, device=dev)
+
+    def positions():
+        bp = base.sim.state.body_pos_w[:, model_bodies]
+        rp = library.get(base.clip, base.frame, keys=("body_pos_w",))["body_pos_w"].to(dev)
+        return bp, rp
+
+    td = env.reset(reset_clip=clip, reset_frame=start)
+    history = [(*positions(), torch.ones(n, dtype=torch.bool, device=dev))]  # the reset frame
+    horizon = int(steps.max())
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=horizon, desc=f"evaluate seed {seed} ({n} envs)", leave=False)
+    try:
+        with set_interaction_type(InteractionType.DETERMINISTIC):
+            for t in range(horizon):
+                if not bool((alive & (t < steps)).any()):
+                    break
+                td = env.step(policy(td))
+                fell = td["next", "info", "fell"].reshape(-1)
+                in_seg = t < steps
+                success &= ~(fell & alive & in_seg)
+                alive &= ~fell
+                valid = alive & in_seg
+                bp, rp = positions()
+                history = (history + [(bp, rp, valid)])[-3:]
+                f = valid.double()
+                sums["mpjpe_mm"] += metrics.mpjpe(bp[None], rp[None], root=root).double() * f
+                sums["mpkpe_mm"] += metrics.mpkpe(bp[None, :, kp], rp[None, :, kp]).double() * f
+                counts["pos"] += f
+                b = torch.stack([h[0][:, kp] for h in history])
+                r = torch.stack([h[1][:, kp] for h in history])
+                v = torch.stack([h[2] for h in history])
+                if len(history) >= 2:
+                    ok = (v[-1] & v[-2]).double()
+                    sums["vel_mm_per_frame"] += metrics.velocity_error(b[-2:], r[-2:]).double() * ok
+                    counts["vel"] += ok
+                if len(history) == 3:
+                    ok = v.all(0).double()
+                    sums["acc_mm_per_frame2"] += metrics.acceleration_error(b, r).double() * ok
+                    counts["acc"] += ok
+                td = step_mdp(td)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        env.close()
+    out = []
+    for i, s in enumerate(segs):
+        row = {"clip_index": s.clip, "start": s.start, "steps": s.steps, "seed": seed, "success": bool(success[i])}
+        for k, c in (("mpjpe_mm", "pos"), ("mpkpe_mm", "pos"), ("vel_mm_per_frame", "vel"), ("acc_mm_per_frame2", "acc")):
+            row[k + "_sum"], row[k + "_count"] = float(sums[k][i]), float(counts[c][i])
+        row["frames"] = int(counts["pos"][i])
+        out.append(row)
+    return out
+
+
+def _clip_seed_metrics(rows: list[dict]) -> dict:
+    """Success over a clip's segments and frame-weighted errors (one clip, one seed)."""
+    m = {"success": float(np.mean([r["success"] for r in rows]))}
+    for k in _ERRORS:
+        count = sum(r[k + "_count"] for r in rows)
+        m[k] = sum(r[k + "_sum"] for r in rows) / count if count else float("nan")
+    return m
+
+
+def _mean_std(values: list[dict], keys=METRICS) -> dict:
+    out = {}
+    for k in keys:
+        x = np.array([v[k] for v in values], dtype=float)
+        out[k] = float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
+        out[k + "_std"] = float(np.nanstd(x)) if len(x) > 1 and np.isfinite(x).any() else 0.0
+    return out
+
+
 def evaluate(
     policy,
     library: MotionLibrary,
     env_config: G1TrackingEnvConfig,
     transforms_config: TransformsConfig,
-    episodes_per_clip: int = 1,
-    max_steps: int | None = 500,
+    config: EvaluationConfig | None = None,
     device: str = "cpu",
-    seed: int = 0,
+    subsets: list[str] | None = None,
+    **overrides,
 ) -> EvaluationResult:
-    """Roll ``policy`` (a TensorDict callable, e.g. a ProbabilisticActor) deterministically."""
-    n_clips = library.num_clips
-    n = n_clips * episodes_per_clip
-    env = make_env(library, n, evaluation_env_config(env_config), transforms_config, device=device, seed=seed)
-    base = env.base_env
-    clip = torch.arange(n_clips, device=base.device).repeat_interleave(episodes_per_clip)
-    length = library.clip_length[clip]
-    horizon = int(length.max()) - 1
-    if max_steps is not None:
-        horizon = min(horizon, int(max_steps))
-    td = env.reset(TensorDict({"reset_clip": clip, "reset_frame": torch.zeros_like(clip)}, batch_size=[n], device=base.device))
-    # compare the bodies the library keeps (all 30 by default), in the library's body order
-    model_bodies = torch.tensor([g1.BODY_NAMES.index(b) for b in library.body_names], device=base.device)
-    kp = library.body_index(g1.KEYPOINT_BODIES)
-    root = int(library.body_index([g1.ROOT_BODY])[0])
-    robot_pos, ref_pos, valid = [], [], []
-    alive = torch.ones(n, dtype=torch.bool, device=base.device)
-    success = torch.ones(n, dtype=torch.bool, device=base.device)
-    with set_interaction_type(InteractionType.DETERMINISTIC):
-        for t in range(horizon):
-            in_clip = t < length - 1
-            if not bool((alive & in_clip).any()):
-                break
-            td = env.step(policy(td))
-            nxt = td["next"]
-            fell = nxt["info", "fell"].reshape(-1)
-            success &= ~(fell & alive & in_clip)
-            alive &= ~fell
-            valid.append(alive & in_clip)
-            robot_pos.append(base.sim.state.body_pos_w[:, model_bodies])
-            ref_pos.append(library.get(base.clip, base.frame, keys=("body_pos_w",))["body_pos_w"])
-            td = step_mdp(td)
-    env.close()
-    bp, rp, mask = torch.stack(robot_pos), torch.stack(ref_pos), torch.stack(valid)
-    values = {
-        "success": success.float(),
-        "mpjpe_mm": metrics.mpjpe(bp, rp, root=root, mask=mask),
-        "mpkpe_mm": metrics.mpkpe(bp[..., kp, :], rp[..., kp, :], mask=mask),
-        "vel_mm_per_frame": metrics.velocity_error(bp[..., kp, :], rp[..., kp, :], mask=mask),
-        "acc_mm_per_frame2": metrics.acceleration_error(bp[..., kp, :], rp[..., kp, :], mask=mask),
-    }
-    result = EvaluationResult()
-    for c in range(n_clips):
-        rows = clip == c
-        entry = {"clip": library.clips[c].name, "episodes": episodes_per_clip, "frames": int(mask[:, rows].sum())}
-        for k, v in values.items():
-            entry[k] = float(v[rows].mean())
-            entry[k + "_std"] = float(v[rows].std()) if episodes_per_clip > 1 else 0.0
+    """Roll ``policy`` (a TensorDict callable) over every clip of ``library``; see the module docstring.
+
+    ``subsets`` names a subset per clip (see :mod:`rgmt.evaluation.subsets`); ``overrides`` set
+    fields of ``config`` (e.g. ``seeds=(0, 1, 2)``, ``segment_s=5.0``).
+    """
+    cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise TypeError(f"unknown evaluation option {k!r}")
+        setattr(cfg, k, v)
+    if subsets is not None and len(subsets) != library.num_clips:
+        raise ValueError(f"{len(subsets)} subset names for {library.num_clips} clips")
+    tcfg = copy.deepcopy(transforms_config)
+    if cfg.observation_noise_level is not None:
+        tcfg.observation_noise.level = float(cfg.observation_noise_level)
+    if cfg.command_noise_level is not None:
+        tcfg.command_noise.level = float(cfg.command_noise_level)
+    tcfg.seed = None  # make_env seeds the noise from each seed
+    env_cfg = evaluation_env_config(env_config)
+    segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip)
+    episodes: list[dict] = []
+    for seed in cfg.seeds:
+        for i in range(0, len(segs), cfg.max_envs):
+            episodes += _roll_batch(policy, library, segs[i : i + cfg.max_envs], env_cfg, tcfg, device, int(seed), cfg.progress)
+    names = library.clip_names
+    subset_of = list(subsets) if subsets is not None else ["all"] * library.num_clips
+    for e in episodes:
+        e["clip"], e["subset"] = names[e["clip_index"]], subset_of[e["clip_index"]]
+
+    result = EvaluationResult(episodes=episodes)
+    per_clip_seed: dict[tuple[int, int], dict] = {}
+    for c in range(library.num_clips):
+        for seed in cfg.seeds:
+            per_clip_seed[c, seed] = _clip_seed_metrics([e for e in episodes if e["clip_index"] == c and e["seed"] == seed])
+        rows = [e for e in episodes if e["clip_index"] == c]
+        entry = {"clip": names[c], "subset": subset_of[c], "source": library.clips[c].source_path,
+                 "segments": len(rows) // len(cfg.seeds), "seeds": len(cfg.seeds), "frames": sum(e["frames"] for e in rows)}
+        entry.update(_mean_std([per_clip_seed[c, s] for s in cfg.seeds]))
         result.per_clip.append(entry)
-    result.aggregate = {k: float(np.mean([r[k] for r in result.per_clip])) for k in METRICS}
+
+    def group(clips: list[int]) -> dict:
+        per_seed = [{k: float(np.nanmean([per_clip_seed[c, s][k] for c in clips])) for k in METRICS} for s in cfg.seeds]
+        return {"clips": len(clips), **_mean_std(per_seed)}
+
+    result.aggregate = group(list(range(library.num_clips)))
+    if len(set(subset_of)) > 1:
+        for name in dict.fromkeys(subset_of):
+            result.subsets[name] = group([c for c in range(library.num_clips) if subset_of[c] == name])
+    result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
+                   "command_noise_level": tcfg.command_noise.level, "fps": library.fps, "segments": len(segs)}
     return result

@@ -26,7 +26,8 @@ from torch import nn
 from .. import keys as K
 from .actor_critic import TrackingActorNet, actor_net
 
-__all__ = ["DeterministicActor", "example_inputs", "export_torchscript", "export_program", "export_onnx"]
+__all__ = ["DeterministicActor", "example_inputs", "export_torchscript", "export_program", "export_onnx",
+           "policy_metadata", "attach_metadata", "onnx_parity", "export_policy_bundle"]
 
 
 class DeterministicActor(nn.Module):
@@ -138,3 +139,108 @@ def _onnx_export(model: DeterministicActor, path, example, opset: int, dynamic_b
     if dynamo:
         kwargs["verbose"] = False
     torch.onnx.export(model, example, str(path), **kwargs)
+
+
+# ---------------------------------------------------------------------------------- deployment
+def policy_metadata(actor: nn.Module, env, training: dict | None = None):
+    """The :class:`rgmt.deploy.metadata.PolicyMetadata` of ``actor`` trained on ``env`` (a
+    ``TransformedEnv`` around a ``G1TrackingEnv`` with the paper's transforms): every number is
+    read from the env and transform objects themselves, so the file describes what ran."""
+    from rgmt.deploy.metadata import PolicyMetadata
+    from rgmt.robot import g1
+    from rgmt.transforms import CommandWindow, ProprioHistory, find_transform
+
+    base = env.base_env
+    hist = find_transform(env, ProprioHistory)
+    window = find_transform(env, CommandWindow)
+    model = DeterministicActor(actor)
+    net = model.net
+    inputs = {K.PROPRIO_HISTORY: ["batch", net.history_len, net.obs_dim], K.COMMAND_WINDOW: ["batch", net.window_len, net.cmd_dim],
+              K.ACTOR_PROPRIO: ["batch", net.obs_dim]}
+    if model.uses_mask:
+        inputs[K.COMMAND_WINDOW_MASK] = ["batch", net.window_len]
+    floats = lambda x: [float(v) for v in (x.tolist() if hasattr(x, "tolist") else x)]  # noqa: E731
+    return PolicyMetadata(
+        joint_names=list(g1.JOINT_NAMES),
+        kp=floats(base.model.actuator_gainprm[:, 0]),
+        kd=floats(-base.model.actuator_biasprm[:, 2]),
+        effort_limit=floats(base.model.actuator_forcerange[:, 1]),
+        default_joint_pos=floats(base.default_joint_pos.cpu()),
+        action_scale=floats(base.action_scale.cpu()),
+        action_clip=float(base.config.action_clip),
+        history_length=int(hist.length),
+        history_padding=hist.padding,
+        window_half_length=int(window.half_length),
+        lookahead=window.lookahead,
+        control_dt=float(base.step_dt),
+        physics_dt=float(base.model.opt.timestep),
+        decimation=int(base.decimation),
+        inputs=inputs,
+        uses_mask=model.uses_mask,
+        root_body=g1.ROOT_BODY,
+        keypoint_bodies=list(g1.KEYPOINT_BODIES),
+        fall_height_threshold=float(base.config.termination.fall_height_threshold),
+        training=dict(training or {}),
+    )
+
+
+def attach_metadata(onnx_path: str | os.PathLike, metadata) -> None:
+    """Store the metadata JSON in the ONNX file (``metadata_props["rgmt"]``)."""
+    import onnx
+
+    from rgmt.deploy.metadata import METADATA_KEY
+
+    proto = onnx.load(str(onnx_path))
+    del proto.metadata_props[:]
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, metadata.to_json()
+    onnx.save(proto, str(onnx_path))
+
+
+@torch.no_grad()
+def onnx_parity(actor: nn.Module, onnx_path: str | os.PathLike, inputs: tuple[torch.Tensor, ...] | None = None) -> float:
+    """Largest |torch − onnxruntime| action difference on ``inputs`` (default: random ones)."""
+    import onnxruntime as ort
+
+    with _eval_mode(actor) as model:
+        inputs = example_inputs(model, batch_size=8) if inputs is None else tuple(inputs)
+        expected = model(*inputs).cpu().numpy()
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    feeds = {n: x.cpu().numpy() for n, x in zip(model.input_names, inputs)}
+    (got,) = session.run([K.ACTION], feeds)
+    return float(abs(got - expected).max())
+
+
+def export_policy_bundle(actor: nn.Module, env, out_dir: str | os.PathLike, training: dict | None = None,
+                         opset: int = 17, dynamo: bool = False, torchscript: bool = True,
+                         real_inputs: tuple[torch.Tensor, ...] | None = None, tolerance: float = 1e-4) -> dict:
+    """Everything a deployment needs in one folder: ``policy.onnx`` (metadata inside),
+    ``policy.json`` (the same metadata), ``policy.ts`` (TorchScript, optional) and the MuJoCo
+    model files. Checks ONNX against torch on random and, if given, real observations and raises
+    if they differ by more than ``tolerance``. Returns the paths and the parity figures."""
+    import shutil
+
+    from rgmt.robot import g1
+
+    out = os.fspath(out_dir)
+    os.makedirs(out, exist_ok=True)
+    onnx_path = os.path.join(out, "policy.onnx")
+    export_onnx(actor, onnx_path, opset=opset, dynamo=dynamo)
+    meta = policy_metadata(actor, env, training)
+    attach_metadata(onnx_path, meta)
+    with open(os.path.join(out, "policy.json"), "w") as f:
+        f.write(meta.to_json())
+    assets = g1.default_model_path().parent
+    for name in ("scene_g1.xml", "g1.xml"):
+        shutil.copy(assets / name, os.path.join(out, name))
+    report = {"onnx": onnx_path, "metadata": os.path.join(out, "policy.json"), "parity_random": onnx_parity(actor, onnx_path)}
+    if real_inputs is not None:
+        report["parity_real"] = onnx_parity(actor, onnx_path, real_inputs)
+    if torchscript:
+        ts_path = os.path.join(out, "policy.ts")
+        export_torchscript(actor, ts_path)
+        report["torchscript"] = ts_path
+    worst = max(v for k, v in report.items() if k.startswith("parity"))
+    if not worst <= tolerance:
+        raise RuntimeError(f"ONNX export differs from torch by {worst:.3g} (> {tolerance:g}); see {onnx_path}")
+    return report

@@ -117,6 +117,23 @@ class MotionLibrary:
 
         return cls.from_clips(bundled_library_clips(fps=fps), device=device)
 
+    def export_reference(self, clip: int | str, path: str | Path) -> Path:
+        """Write one clip as a numpy reference (:mod:`rgmt.deploy.reference`) for torch-free runners."""
+        from rgmt.deploy.reference import ReferenceClip
+
+        c = self.clip_names.index(clip) if isinstance(clip, str) else int(clip)
+        start, length = int(self.clip_start[c]), int(self.clip_length[c])
+        f = self.frames[start : start + length].to("cpu")
+        root = self.body_names.index(g1.ROOT_BODY)
+        np_ = lambda x: x.detach().numpy()  # noqa: E731
+        ref = ReferenceClip(
+            name=self.clips[c].name, fps=self.fps, root_pos=np_(f["root_pos"]), root_quat=np_(f["root_quat"]),
+            root_lin_vel_w=np_(f["body_lin_vel_w"][:, root]), root_ang_vel_w=np_(f["body_ang_vel_w"][:, root]),
+            joint_pos=np_(f["joint_pos"]), joint_vel=np_(f["joint_vel"]), command=np_(f["command"]),
+            body_pos_w=np_(f["body_pos_w"]), body_names=self.body_names,
+        )
+        return ref.save(path)
+
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
         path = Path(path)

@@ -40,8 +40,9 @@ class RunConfig:
     wandb_project: str = "rgmt"
     progress: bool = True
     evaluate: bool = True  # success / MPJPE vs the zero-residual policy at the end
-    eval_episodes_per_clip: int = 2
-    eval_max_steps: int = 500
+    eval_seeds: int = 2  # evaluation rollouts per segment (seeds 0..n-1 of the noise streams)
+    eval_segment_s: float = 10.0  # long clips are evaluated in segments of at most this length
+    eval_max_segments_per_clip: int = 0  # 0 = every segment (whole clips)
     torch_threads: int = 0  # 0 = torch's default
 
 
@@ -80,8 +81,9 @@ def preset_smoke(cfg: TrainConfig) -> None:
     cfg.run.num_envs = 4
     cfg.run.iterations = 2
     cfg.run.checkpoint_every = 1
-    cfg.run.eval_episodes_per_clip = 1
-    cfg.run.eval_max_steps = 20
+    cfg.run.eval_seeds = 1
+    cfg.run.eval_segment_s = 0.4
+    cfg.run.eval_max_segments_per_clip = 1
     cfg.ppo.steps_per_env = 8
     cfg.ppo.epochs = 1
     cfg.ppo.minibatches = 2

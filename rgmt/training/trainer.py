@@ -24,7 +24,6 @@ from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from rgmt.envs.tracking_env import REWARD_TERMS, make_library
-from rgmt.evaluation import ZeroResidualPolicy, evaluate
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
 from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, make_ppo_loss, measure_kl
 from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -240,9 +239,13 @@ class Trainer:
     # ------------------------------------------------------------------ end of run
     def final_evaluation(self) -> dict:
         """Trained policy vs zero-residual PD tracking on the training clips (success, MPJPE)."""
+        from rgmt.evaluation import EvaluationConfig, ZeroResidualPolicy, evaluate  # evaluation builds on training's make_env
+
         r = self.cfg.run
+        ecfg = EvaluationConfig(segment_s=r.eval_segment_s, seeds=tuple(range(max(1, r.eval_seeds))),
+                                max_segments_per_clip=r.eval_max_segments_per_clip or None)
         kw = dict(library=self.library, env_config=self.cfg.env, transforms_config=self.cfg.transforms,
-                  episodes_per_clip=r.eval_episodes_per_clip, max_steps=r.eval_max_steps, device=str(self.device), seed=r.seed)
+                  config=ecfg, device=str(self.device))
         self.actor.eval()
         trained = evaluate(self.actor, **kw)
         zero = evaluate(ZeroResidualPolicy(), **kw)
@@ -254,7 +257,6 @@ class Trainer:
         text += "\n\ncomparison\n" + "\n".join(lines)
         self._print("\n" + text)
         (self.run_dir / "evaluation.txt").write_text(text + "\n")
-        result = {"trained": {"per_clip": trained.per_clip, "aggregate": trained.aggregate},
-                  "zero_residual": {"per_clip": zero.per_clip, "aggregate": zero.aggregate}}
+        result = {"trained": trained.to_dict(), "zero_residual": zero.to_dict()}
         (self.run_dir / "evaluation.json").write_text(json.dumps(result, indent=2))
         return result

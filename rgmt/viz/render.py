@@ -439,7 +439,11 @@ def record_rollout(
     frames = []
     try:
         with torch.no_grad():
-            td = env.reset(start)
+            if start is not None and "reset_clip" in start.keys():
+                # explicit starts travel as reset kwargs (TransformedEnv drops unknown input keys)
+                td = env.reset(reset_clip=start["reset_clip"], reset_frame=start.get("reset_frame", None))
+            else:
+                td = env.reset(start)
             frames.append(renderer.render())
             for _ in range(int(steps)):
                 td = env.step(policy(td))

@@ -1,0 +1,78 @@
+"""NumPy quaternion helpers (wxyz, as everywhere in rgmt) for the torch-free deployment code.
+
+The deployment side (:mod:`rgmt.deploy`) must run with numpy, onnxruntime and mujoco alone, so it
+cannot use :mod:`rgmt.math.quaternion`. These mirror the torch functions of the same names; the
+tests check them against each other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "quat_conjugate", "quat_mul", "quat_apply", "quat_apply_inverse", "quat_log", "quat_slerp",
+    "quat_normalize", "projected_gravity", "angular_velocity_world",
+]
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q, axis=-1, keepdims=True).clip(1e-12)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+
+
+def quat_apply(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    w, xyz = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(xyz, v)
+    return v + w * t + np.cross(xyz, t)
+
+
+def quat_apply_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return quat_apply(quat_conjugate(q), v)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis · angle) of a unit quaternion, shortest arc."""
+    q = np.where(q[..., :1] < 0, -q, q)
+    xyz = q[..., 1:]
+    s = np.linalg.norm(xyz, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    scale = np.where(s > 1e-9, angle / np.maximum(s, 1e-12), 2.0 / np.maximum(q[..., :1], 1e-12))
+    return xyz * scale
+
+
+def quat_slerp(q0: np.ndarray, q1: np.ndarray, t) -> np.ndarray:
+    t = np.asarray(t, dtype=q0.dtype)[..., None] if np.ndim(t) else np.asarray(t, dtype=q0.dtype)
+    dot = (q0 * q1).sum(-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.abs(dot).clip(max=1.0)
+    theta = np.arccos(dot)
+    sin = np.sin(theta)
+    small = sin < 1e-6
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / np.where(small, 1.0, sin))
+    w1 = np.where(small, t, np.sin(t * theta) / np.where(small, 1.0, sin))
+    return quat_normalize(w0 * q0 + w1 * q1)
+
+
+def projected_gravity(q: np.ndarray) -> np.ndarray:
+    """Gravity direction (0, 0, −1) in the frame of ``q``."""
+    g = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=q.dtype), q.shape[:-1] + (3,))
+    return quat_apply_inverse(q, g)
+
+
+def angular_velocity_world(q_prev: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
+    """World-frame angular velocity log(q_next ⊗ q_prev⁻¹) / dt (the training data's convention)."""
+    return quat_log(quat_mul(q_next, quat_conjugate(q_prev))) / dt

@@ -1,0 +1,65 @@
+"""Evaluation results as files and tables: metrics.json, metrics.csv, and the paper's Table (a).
+
+Table (a) of the paper has one row per method and, per motion subset, the success rate and
+E_MPJPE (mean ± std over seeds). :func:`table_a` prints that layout for any number of policies
+and subsets.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Mapping
+
+from rgmt.evaluation.rollout import METRICS, EvaluationResult
+
+CSV_FIELDS = ("policy", "level", "name", "subset", "clips", "segments", "seeds", "frames") + tuple(
+    x for m in METRICS for x in (m, m + "_std")
+)
+
+
+def _num(x: float, fmt: str) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def result_rows(policy: str, result: EvaluationResult) -> list[dict]:
+    """Flat rows (per clip, per subset, all) for CSV files and dataframes."""
+    rows = [dict(policy=policy, level="clip", name=c["clip"], **{k: c.get(k) for k in CSV_FIELDS[3:] if k in c}) for c in result.per_clip]
+    rows += [dict(policy=policy, level="subset", name=s, subset=s, **v) for s, v in result.subsets.items()]
+    rows.append(dict(policy=policy, level="all", name="all", **result.aggregate))
+    return rows
+
+
+def write_metrics(out_dir: str | Path, results: Mapping[str, EvaluationResult], info: Mapping | None = None) -> tuple[Path, Path]:
+    """``DIR/metrics.json`` (everything, per policy) and ``DIR/metrics.csv`` (per clip/subset/all)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"info": dict(info or {}), "policies": {name: r.to_dict() for name, r in results.items()}}
+    js = out / "metrics.json"
+    js.write_text(json.dumps(doc, indent=2))
+    cs = out / "metrics.csv"
+    with cs.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for name, r in results.items():
+            w.writerows(result_rows(name, r))
+    return js, cs
+
+
+def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None = None) -> str:
+    """The paper's Table (a) layout: methods × subsets, Succ. and E_MPJPE (mean ± std over seeds)."""
+    first = next(iter(results.values()))
+    names = subsets or list(first.subsets) or ["all"]
+    def cell(r: EvaluationResult, s: str) -> str:
+        m = r.aggregate if s == "all" or not r.subsets else r.subsets.get(s)
+        if m is None:
+            return f"{'-':>8} {'-':>15}"
+        return f"{_num(100 * m['success'], '.1f') + '%':>8} {_num(m['mpjpe_mm'], '.2f') + ' ± ' + _num(m['mpjpe_mm_std'], '.2f'):>15}"
+    width = max(12, *(len(n) for n in results))
+    head1 = f"{'':<{width}} " + " ".join(f"{s[:24]:^24}" for s in names)
+    head2 = f"{'method':<{width}} " + " ".join(f"{'Succ.':>8} {'E_MPJPE (mm)':>15}" for _ in names)
+    lines = [head1, head2, "-" * len(head2)]
+    lines += [f"{n:<{width}} " + " ".join(cell(r, s) for s in names) for n, r in results.items()]
+    return "\n".join(lines)
