@@ -15,3 +15,21 @@ def shared_motions() -> Path:
     if not SHARED_MOTIONS.is_dir():
         pytest.skip(f"reference motions not available: {SHARED_MOTIONS} does not exist")
     return SHARED_MOTIONS
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint(tmp_path_factory) -> Path:
+    """A real (tiny) training checkpoint: two smoke-preset iterations of train_full."""
+    import importlib.util
+
+    from rgmt.training import Trainer, parse_config
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "train_full.py"
+    spec = importlib.util.spec_from_file_location("train_full_recipe", recipe)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run_dir = tmp_path_factory.mktemp("smoke_run")
+    argv = ["--preset", "smoke", "--run-dir", str(run_dir), "--run.logger", "none", "--run.progress", "false", "--run.evaluate", "false"]
+    cfg, _ = parse_config(argv, mod.defaults())
+    Trainer(cfg, quiet=True).train()
+    return run_dir / "checkpoints" / "last.pt"

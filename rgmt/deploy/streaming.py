@@ -46,7 +46,7 @@ from rgmt.deploy.npmath import (
     quat_slerp,
 )
 
-__all__ = ["COMMAND_DIM", "NUM_JOINTS", "Arrival", "ReferenceStream", "SimulatedLink", "StreamStats"]
+__all__ = ["COMMAND_DIM", "NUM_JOINTS", "Arrival", "ReferenceStream", "SimulatedLink", "StreamStats", "streamed_commands"]
 
 NUM_JOINTS = 29
 COMMAND_DIM = 9 + NUM_JOINTS
@@ -342,3 +342,21 @@ class SimulatedLink:
             out.append(stream.push(e.root_pos, e.root_quat, e.joint_pos, e.timestamp))
             self._cursor += 1
         return out
+
+
+def streamed_commands(link: SimulatedLink, stream: ReferenceStream, delay_s: float, start_time: float = 0.0):
+    """A command source for :func:`rgmt.deploy.mujoco_runner.run_clip` fed by a live link.
+
+    At control step ``k`` the robot tracks reference time ``start_time + k·dt`` while the wall
+    clock reads ``delay_s`` later: every frame that has arrived by then is pushed, and the window
+    is taken at the reference time. ``delay_s`` is the playback delay a teleoperation setup pays
+    for latency, jitter and any look-ahead the policy wants.
+    """
+    dt = stream.control_dt
+
+    def source(k: int):
+        t = start_time + k * dt
+        link.deliver(stream, now=t + delay_s)
+        return stream.window(t)
+
+    return source

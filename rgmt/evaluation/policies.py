@@ -111,3 +111,71 @@ class OnnxPolicy:
             feeds[name] = x if x.dtype == np.bool_ else x.astype(np.float32, copy=False)
         (action,) = self.session.run([K.ACTION], feeds)
         return td.set(K.ACTION, torch.from_numpy(action).to(td.device))
+
+
+@dataclass
+class PolicyUnderTest:
+    """A named policy with the env and transforms configuration it must be evaluated with."""
+
+    name: str
+    policy: object  # TensorDict callable
+    env_config: object  # G1TrackingEnvConfig
+    transforms_config: object  # TransformsConfig
+
+
+def _configs_for_onnx(path: str | Path, base):
+    """Env/transforms configs matching an exported policy's metadata (the rest: ``base``'s)."""
+    import copy
+
+    from rgmt.deploy.metadata import read_metadata
+
+    meta = read_metadata(path)
+    cfg = copy.deepcopy(base)
+    cfg.transforms.history_length = meta.history_length
+    cfg.transforms.history_padding = meta.history_padding
+    cfg.transforms.window_half_length = meta.window_half_length
+    cfg.transforms.lookahead = meta.lookahead
+    cfg.env.action_clip = meta.action_clip
+    scale = np.asarray(meta.action_scale)
+    if np.allclose(scale, g1.ACTION_SCALE, rtol=1e-5):
+        cfg.env.action_scale = "beyondmimic"
+    elif np.allclose(scale, scale[0]):
+        cfg.env.action_scale = float(scale[0])
+    else:
+        raise ValueError(f"{path}: per-joint action scale that is neither BeyondMimic's nor uniform; the env cannot reproduce it")
+    if abs(meta.control_dt - g1.CONTROL_DT) > 1e-9:
+        raise ValueError(f"{path}: control dt {meta.control_dt} differs from the env's {g1.CONTROL_DT}")
+    return cfg
+
+
+def resolve_policies(checkpoints=(), onnx=(), zero_policy: bool = False, device="cpu", library=None) -> list[PolicyUnderTest]:
+    """The policies named on an evaluation command line, each with its own configuration.
+
+    A checkpoint brings its training config; an ONNX file its metadata (over rgmt's defaults);
+    the zero-residual policy uses the first checkpoint's config if there is one, else defaults.
+    """
+    from rgmt.training.config import TrainConfig
+
+    out, names = [], set()
+
+    def unique(name: str) -> str:
+        base, k = name, 2
+        while name in names:
+            name, k = f"{base}#{k}", k + 1
+        names.add(name)
+        return name
+
+    first_cfg = None
+    for path in checkpoints:
+        lp = load_checkpoint_policy(path, device=device, library=library)
+        first_cfg = first_cfg or lp.config
+        out.append(PolicyUnderTest(unique(f"{lp.config.run.name}@{lp.iteration}"), lp.actor, lp.config.env, lp.config.transforms))
+    for path in onnx:
+        cfg = _configs_for_onnx(path, TrainConfig())
+        out.append(PolicyUnderTest(unique(f"onnx:{Path(path).parent.name or Path(path).stem}"), OnnxPolicy(path), cfg.env, cfg.transforms))
+    if zero_policy:
+        cfg = first_cfg or TrainConfig()
+        out.append(PolicyUnderTest(unique("zero-residual"), ZeroResidualPolicy(), cfg.env, cfg.transforms))
+    if not out:
+        raise ValueError("no policy to evaluate: give --checkpoint, --onnx or --zero-policy")
+    return out

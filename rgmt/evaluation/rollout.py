@@ -55,6 +55,7 @@ class EvaluationConfig:
     command_noise_level: float | None = None  # None: the transforms config's level (Table I scale)
     max_envs: int = 512  # segments are rolled out in batches of at most this many envs
     max_segments_per_clip: int | None = None  # None: every segment (set for quick looks)
+    clips: tuple[str, ...] = ()  # evaluate only these clips (names); () = all
     progress: bool = False
 
 
@@ -65,13 +66,16 @@ class Segment:
     steps: int  # control steps tracked (frames start+1 .. start+steps)
 
 
-def plan_segments(library: MotionLibrary, segment_s: float, max_per_clip: int | None = None) -> list[Segment]:
-    """Consecutive equal segments covering every clip from its first to its last frame."""
+def plan_segments(library: MotionLibrary, segment_s: float, max_per_clip: int | None = None,
+                  clips: tuple[int, ...] | None = None) -> list[Segment]:
+    """Consecutive equal segments covering every clip (or those in ``clips``) from its first to its last frame."""
     if not segment_s > 0:
         raise ValueError(f"segment_s must be positive, got {segment_s}")
     max_steps = max(1, int(round(segment_s * library.fps)))
     out = []
     for c, length in enumerate(library.clip_length.tolist()):
+        if clips is not None and c not in clips:
+            continue
         steps = max(1, length - 1)
         n = max(1, math.ceil(steps / max_steps))
         bounds = np.floor(np.linspace(0, steps, n + 1)).astype(int)
@@ -230,19 +234,23 @@ def evaluate(
         tcfg.command_noise.level = float(cfg.command_noise_level)
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
-    segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip)
+    names = library.clip_names
+    unknown = [c for c in cfg.clips if c not in names]
+    if unknown:
+        raise KeyError(f"no clips named {unknown} in the library (have {list(names)})")
+    chosen = tuple(names.index(c) for c in cfg.clips) if cfg.clips else tuple(range(library.num_clips))
+    segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip, chosen)
     episodes: list[dict] = []
     for seed in cfg.seeds:
         for i in range(0, len(segs), cfg.max_envs):
             episodes += _roll_batch(policy, library, segs[i : i + cfg.max_envs], env_cfg, tcfg, device, int(seed), cfg.progress)
-    names = library.clip_names
     subset_of = list(subsets) if subsets is not None else ["all"] * library.num_clips
     for e in episodes:
         e["clip"], e["subset"] = names[e["clip_index"]], subset_of[e["clip_index"]]
 
     result = EvaluationResult(episodes=episodes)
     per_clip_seed: dict[tuple[int, int], dict] = {}
-    for c in range(library.num_clips):
+    for c in chosen:
         for seed in cfg.seeds:
             per_clip_seed[c, seed] = _clip_seed_metrics([e for e in episodes if e["clip_index"] == c and e["seed"] == seed])
         rows = [e for e in episodes if e["clip_index"] == c]
@@ -255,10 +263,11 @@ def evaluate(
         per_seed = [{k: float(np.nanmean([per_clip_seed[c, s][k] for c in clips])) for k in METRICS} for s in cfg.seeds]
         return {"clips": len(clips), **_mean_std(per_seed)}
 
-    result.aggregate = group(list(range(library.num_clips)))
-    if len(set(subset_of)) > 1:
-        for name in dict.fromkeys(subset_of):
-            result.subsets[name] = group([c for c in range(library.num_clips) if subset_of[c] == name])
+    result.aggregate = group(list(chosen))
+    present = [subset_of[c] for c in chosen]
+    if len(set(present)) > 1:
+        for name in dict.fromkeys(present):
+            result.subsets[name] = group([c for c in chosen if subset_of[c] == name])
     result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
                    "command_noise_level": tcfg.command_noise.level, "fps": library.fps, "segments": len(segs)}
     return result

@@ -1,0 +1,79 @@
+"""Evaluate trackers in MuJoCo: success, E_MPJPE, E_MPKPE, E_vel, E_acc per clip, subset and overall.
+
+    python recipes/evaluate.py --checkpoint runs/train_full-*/checkpoints/last.pt --zero-policy \\
+        --motions ../shared/motions --manifest recipes/manifests/shared_motions.json --out eval/
+    python recipes/evaluate.py --onnx export/policy.onnx --out eval_onnx/      # bundled clips
+    python recipes/evaluate.py --zero-policy --seeds 1 --out eval_zero/
+
+Policies can be combined (each becomes one row of the Table (a) layout). Every clip is tracked
+from its first to its last frame, long clips in segments of --segment-s seconds (protocol and
+metric definitions: rgmt.evaluation.rollout / rgmt.evaluation.metrics). Writes DIR/metrics.json
+(per episode, clip, subset and overall, per policy), DIR/metrics.csv and DIR/table.txt, and with
+--video-worst K a video of the K worst segments of each policy in DIR/videos/.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from rgmt.envs.tracking_env import make_library
+from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
+from rgmt.evaluation.policies import resolve_policies
+from rgmt.evaluation.report import table_a, write_metrics
+from rgmt.evaluation.videos import record_worst
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", action="append", default=[], metavar="PATH", help="training checkpoint (repeatable)")
+    p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
+    p.add_argument("--zero-policy", action="store_true", help="also evaluate a = 0 (PD tracking of the reference)")
+    p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled clips)")
+    p.add_argument("--manifest", default=None, help='subsets as JSON {"subset": ["file/clip name or glob", ...]}; default: by folder')
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seeds", type=int, default=3, help="rollouts per segment (noise seeds 0..n-1)")
+    p.add_argument("--segment-s", type=float, default=10.0, help="long clips are split into segments of at most this length")
+    p.add_argument("--max-segments-per-clip", type=int, default=None, help="evaluate only the first N segments of each clip")
+    p.add_argument("--obs-noise", type=float, default=None, help="observation noise level (default: the policy's training level)")
+    p.add_argument("--cmd-noise", type=float, default=None, help="command noise level, Table I scale (default: the training config's)")
+    p.add_argument("--max-envs", type=int, default=256, help="segments rolled out at once")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--video-worst", type=int, default=0, metavar="K", help="render the K worst segments of each policy")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = p.parse_args(argv)
+
+    library = make_library(args.motions, args.device)
+    subsets, warnings = None, []
+    if args.manifest or args.motions:
+        subsets, warnings = assign_subsets(library.clips, args.manifest, args.motions or ())
+    for w in warnings:
+        print(f"warning: manifest entry matches no clip: {w}", file=sys.stderr)
+    policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
+    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
+                           command_noise_level=args.cmd_noise, max_envs=args.max_envs,
+                           max_segments_per_clip=args.max_segments_per_clip, progress=not args.quiet)
+    out = Path(args.out)
+    results, texts = {}, []
+    for pol in policies:
+        t0 = time.perf_counter()
+        r = evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=args.device, subsets=subsets)
+        r.meta["policy"], r.meta["wall_s"] = pol.name, round(time.perf_counter() - t0, 1)
+        results[pol.name] = r
+        texts.append(r.table(f"{pol.name}  ({r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)"))
+        print(texts[-1] + "\n", flush=True)
+        if args.video_worst:
+            for path in record_worst(pol.policy, library, pol.env_config, pol.transforms_config, r, out / "videos" / pol.name.replace("/", "_"),
+                                     k=args.video_worst, device=args.device):
+                print(f"video: {path}")
+    summary = "Table (a) layout: success and E_MPJPE (mm, mean ± std over seeds) per subset\n" + table_a(results)
+    print(summary)
+    info = {"motions": args.motions or ["bundled"], "manifest": args.manifest, "evaluation": vars(cfg) | {"seeds": list(cfg.seeds)}}
+    js, cs = write_metrics(out, results, info)
+    (out / "table.txt").write_text("\n\n".join(texts + [summary]) + "\n")
+    print(f"\nwrote {js}, {cs}, {out / 'table.txt'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

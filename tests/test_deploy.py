@@ -1,0 +1,151 @@
+"""Deployment: export bundle and metadata, ONNX parity, the torch-free MuJoCo runner against the
+env's own evaluation, reference files, numpy quaternions, and streaming into the runner."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("onnxruntime")
+
+from rgmt.deploy import npmath  # noqa: E402
+from rgmt.deploy.metadata import MetadataError, PolicyMetadata, read_metadata  # noqa: E402
+from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, run_clip  # noqa: E402
+from rgmt.deploy.reference import load_reference  # noqa: E402
+from rgmt.deploy.streaming import ReferenceStream, SimulatedLink, streamed_commands  # noqa: E402
+from rgmt.evaluation import EvaluationConfig, OnnxPolicy, evaluate, load_checkpoint_policy  # noqa: E402
+from rgmt.math import quaternion as tq  # noqa: E402
+from rgmt.modules.export import export_policy_bundle  # noqa: E402
+from rgmt.motion.library import MotionLibrary  # noqa: E402
+from rgmt.robot import g1  # noqa: E402
+from rgmt.training.environment import make_env  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def library():
+    return MotionLibrary.bundled()
+
+
+@pytest.fixture(scope="module")
+def bundle(smoke_checkpoint, library, tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    lp = load_checkpoint_policy(smoke_checkpoint, library=library)
+    env = make_env(library, 2, lp.config.env, lp.config.transforms)
+    try:
+        report = export_policy_bundle(lp.actor, env, out, {"iteration": lp.iteration})
+    finally:
+        env.close()
+    refs = {name: library.export_reference(name, out / f"{name}.npz") for name in ("stand", "squat")}
+    return out, report, lp, refs
+
+
+def test_bundle_files_metadata_and_parity(bundle):
+    out, report, lp, _ = bundle
+    for name in ("policy.onnx", "policy.json", "policy.ts", "scene_g1.xml", "g1.xml"):
+        assert (out / name).is_file(), name
+    assert report["parity_random"] < 1e-5
+    meta = read_metadata(out / "policy.onnx")  # from the ONNX file itself
+    assert meta == PolicyMetadata.from_json((out / "policy.json").read_text())
+    assert meta.joint_names == list(g1.JOINT_NAMES)
+    model = mujoco.MjModel.from_xml_path(str(out / "scene_g1.xml"))
+    assert np.allclose(meta.kp, model.actuator_gainprm[:, 0]) and np.allclose(meta.kd, -model.actuator_biasprm[:, 2])
+    assert np.allclose(meta.action_scale, g1.ACTION_SCALE, rtol=1e-6)
+    assert meta.history_length == lp.config.transforms.history_length
+    assert meta.window_half_length == lp.config.transforms.window_half_length
+    assert meta.control_dt == pytest.approx(0.02) and meta.decimation == 4
+    assert meta.inputs["proprio_history"] == ["batch", meta.history_length, 93]
+
+
+def test_metadata_errors_name_the_problem(tmp_path):
+    good = json.loads(PolicyMetadata(
+        joint_names=["a"], kp=[1.0], kd=[1.0], effort_limit=[1.0], default_joint_pos=[0.0], action_scale=[1.0],
+        action_clip=1.0, history_length=2, history_padding="same", window_half_length=1, lookahead=None,
+        control_dt=0.02, physics_dt=0.005, decimation=4, inputs={}, uses_mask=False).to_json())
+    bad = dict(good, kp=[1.0, 2.0])
+    with pytest.raises(MetadataError, match="kp has 2 values for 1 joints"):
+        PolicyMetadata.from_dict(bad, "x.onnx")
+    missing = {k: v for k, v in good.items() if k != "decimation"}
+    with pytest.raises(MetadataError, match="decimation"):
+        PolicyMetadata.from_dict(missing)
+    with pytest.raises(MetadataError, match="format_version"):
+        PolicyMetadata.from_dict(dict(good, format_version=99))
+
+
+def test_runner_reproduces_the_env_evaluation(bundle, library):
+    """Same ONNX policy, same clip, no noise: plain MuJoCo and G1TrackingEnv agree."""
+    out, _, lp, refs = bundle
+    tracker = OnnxTracker(out / "policy.onnx")
+    model = mujoco.MjModel.from_xml_path(str(default_model_path()))
+    cfg = EvaluationConfig(segment_s=1.0, seeds=(0,), observation_noise_level=0.0, command_noise_level=0.0,
+                           max_segments_per_clip=1, clips=("squat",))
+    env_result = evaluate(OnnxPolicy(out / "policy.onnx"), library, lp.config.env, lp.config.transforms, cfg)
+    steps = env_result.episodes[0]["steps"]
+    run = run_clip(tracker, load_reference(refs["squat"]), model, steps=steps)
+    env = env_result.per_clip[0]
+    assert run.success == bool(env["success"])
+    for k in ("mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2"):
+        assert getattr(run, k) == pytest.approx(env[k], rel=1e-3, abs=1e-3), k
+
+
+def test_streamed_reference_matches_the_file_when_the_link_is_perfect(bundle):
+    out, _, _, refs = bundle
+    tracker = OnnxTracker(out / "policy.onnx")
+    ref = load_reference(refs["stand"])
+    meta = tracker.meta
+    L = meta.window_half_length
+    offline = run_clip(tracker, ref, steps=40)
+    link = SimulatedLink(ref.root_pos, ref.root_quat, ref.joint_pos, fps=ref.fps)
+    stream = ReferenceStream(meta.control_dt, L, lookahead=L)
+    streamed = run_clip(tracker, ref, commands=streamed_commands(link, stream, delay_s=(L + 1.5) * meta.control_dt), steps=40)
+    assert streamed.success == offline.success
+    assert streamed.mpjpe_mm == pytest.approx(offline.mpjpe_mm, rel=0.02)
+    # a lossy, jittery link still runs and counts what it did
+    lossy = SimulatedLink(ref.root_pos, ref.root_quat, ref.joint_pos, fps=ref.fps, latency_s=0.04, jitter_s=0.05, drop_prob=0.2, rng=1)
+    s2 = ReferenceStream(meta.control_dt, L, lookahead=0)
+    r = run_clip(tracker, ref, commands=streamed_commands(lossy, s2, delay_s=0.12), steps=40)
+    assert np.isfinite(r.mpjpe_mm) and lossy.dropped > 0 and s2.stats.reordered > 0
+
+
+def test_deploy_modules_do_not_import_torch():
+    code = ("import sys, rgmt.deploy.mujoco_runner, rgmt.deploy.streaming, rgmt.deploy.metadata, rgmt.deploy.reference; "
+            "bad = [m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_reference_file_errors(tmp_path, library):
+    path = library.export_reference("squat", tmp_path / "ok.npz")
+    ref = load_reference(path)
+    assert ref.num_frames == int(library.clip_length[library.clip_names.index("squat")])
+    data = dict(np.load(path))
+    broken = dict(data)
+    del broken["command"]
+    np.savez(tmp_path / "missing.npz", **broken)
+    with pytest.raises(ValueError, match="missing.npz.*command"):
+        load_reference(tmp_path / "missing.npz")
+    nan = dict(data)
+    nan["joint_pos"] = nan["joint_pos"].copy()
+    nan["joint_pos"][3, 2] = np.nan
+    np.savez(tmp_path / "nan.npz", **nan)
+    with pytest.raises(ValueError, match="joint_pos.*NaN"):
+        load_reference(tmp_path / "nan.npz")
+    window, mask = ref.window(0, 3, lookahead=1)
+    assert mask.tolist() == [False, False, False, True, True, False, False]
+    assert np.array_equal(window[5], window[4]) and np.array_equal(window[0], window[3])
+
+
+def test_numpy_quaternions_match_torch():
+    g = torch.Generator().manual_seed(0)
+    a = tq.quat_normalize(torch.randn(64, 4, generator=g, dtype=torch.float64))
+    b = tq.quat_normalize(torch.randn(64, 4, generator=g, dtype=torch.float64))
+    v = torch.randn(64, 3, generator=g, dtype=torch.float64)
+    an, bn, vn = a.numpy(), b.numpy(), v.numpy()
+    assert np.allclose(npmath.quat_mul(an, bn), tq.quat_mul(a, b).numpy())
+    assert np.allclose(npmath.quat_apply_inverse(an, vn), tq.quat_apply_inverse(a, v).numpy())
+    assert np.allclose(npmath.quat_log(an), tq.quat_log(a).numpy(), atol=1e-9)
+    assert np.allclose(npmath.quat_slerp(an, bn, 0.3), tq.quat_slerp(a, b, 0.3).numpy())
