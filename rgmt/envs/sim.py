@@ -8,7 +8,8 @@ The env talks to physics only through :class:`SimBackend`, a deliberately small 
                             then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N]
 ``set_state(ids, q, v)``    overwrite qpos/qvel of rows ``ids`` and recompute their kinematics
                             (``reset=True`` also clears warm starts, warnings and forces)
-``settle(ids, ctrl, n)``    let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts)
+``settle(ids, ctrl, n, h)`` let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts),
+                            first lifted so that their lowest body origin is ``h`` [k] above z = 0
 ``state``                   a :class:`SimState` of batched tensors on the env's device
 ``state_rows(ids)``         the same for rows ``ids`` only
 =========================  ====================================================================
@@ -30,6 +31,11 @@ import mujoco
 import numpy as np
 import torch
 from torch import Tensor
+
+
+# Simulated time a world starts from (s). MuJoCo's automatic reset of a diverged world sets d.time to 0,
+# so a clock below its value before a step reveals that reset (see _step_chunk).
+_CLOCK_EPOCH = 1.0e4
 
 
 @dataclass
@@ -59,7 +65,7 @@ class SimBackend(Protocol):
 
     def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None: ...
 
-    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int) -> None: ...
+    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int, clearance: Tensor | None = None) -> None: ...
 
     @property
     def state(self) -> SimState: ...
@@ -110,6 +116,7 @@ class MujocoCpuBackend:
         self._pool = ThreadPoolExecutor(max_workers=self.num_threads, thread_name_prefix="rgmt-sim")
         for d, m in zip(self.datas, self.models):
             mujoco.mj_resetData(m, d)
+            d.time = _CLOCK_EPOCH
         self.forward(np.arange(n))
 
     # ------------------------------------------------------------------ worker helpers
@@ -123,24 +130,22 @@ class MujocoCpuBackend:
         self._root_com[i] = d.subtree_com[1]
         self._cfrc[i] = d.cfrc_ext
 
-    _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
-
-    def _warnings(self, d: mujoco.MjData) -> int:
-        return sum(d.warning[w].number for w in self._BAD_WARNINGS)
-
     def _step_chunk(self, chunk: np.ndarray) -> None:
+        # MuJoCo silently resets a world whose state or accelerations went bad (mjWARN_BADQACC /
+        # BADQPOS / BADQVEL); that reset sets d.time back to 0, and our clocks start at
+        # _CLOCK_EPOCH, so a clock below its value before the step means the world was reset.
+        # (Cheaper than reading warning counters, Python work under the GIL. NaN / exploding
+        # velocities are checked for all worlds at once in step().)
         for i in chunk:
             d, m = self.datas[i], self.models[i]
             d.ctrl[:] = self._ctrl[i]
             if self._use_xfrc:
                 d.xfrc_applied[:] = self._xfrc[i]
-            warned = self._warnings(d)
+            t0 = d.time
             for _ in range(self.decimation):
                 mujoco.mj_step(m, d)
             mujoco.mj_rnePostConstraint(m, d)  # fills cfrc_ext (contact forces per body)
-            # MuJoCo silently resets a world whose state or accelerations went bad; catch that too
-            # (NaN / exploding velocities are checked for all worlds at once in step()).
-            self._bad[i] = self._warnings(d) != warned
+            self._bad[i] = d.time < t0
             self._read(i)
 
     def _forward_chunk(self, ids: np.ndarray) -> None:
@@ -151,9 +156,11 @@ class MujocoCpuBackend:
             self._read(i)
 
     def _settle_chunk(self, args) -> None:
-        ids, ctrl, num_steps = args
+        ids, ctrl, num_steps, clearance = args
         for k, i in enumerate(ids):
             d, m = self.datas[i], self.models[i]
+            if clearance is not None:  # xpos is current: every state write ends with mj_forward
+                d.qpos[2] += clearance[k] - d.xpos[1:, 2].min()
             d.ctrl[:] = ctrl[k]
             d.xfrc_applied[:] = 0.0
             for _ in range(num_steps):
@@ -193,6 +200,7 @@ class MujocoCpuBackend:
             d, m = self.datas[i], self.models[i]
             if reset:
                 mujoco.mj_resetData(m, d)  # clears warm starts, warnings, applied forces
+                d.time = _CLOCK_EPOCH
             d.qpos[:] = q[k]
             d.qvel[:] = v[k]
             mujoco.mj_forward(m, d)
@@ -208,13 +216,16 @@ class MujocoCpuBackend:
         parts = np.array_split(np.arange(len(ids)), min(self.num_threads, len(ids)))
         self._map(self._set_chunk, [(ids[p], q[p], v[p], reset) for p in parts if len(p)])
 
-    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int) -> None:
+    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int, clearance: Tensor | None = None) -> None:
+        """``clearance`` [k] (m): lift each world first so that its lowest body origin is that
+        high above the floor (no start inside it), in the same worker pass as the settling."""
         ids = env_ids.detach().cpu().numpy().astype(np.int64).reshape(-1)
-        if not len(ids) or num_steps <= 0:
+        if not len(ids) or (num_steps <= 0 and clearance is None):
             return
         c = ctrl.detach().to("cpu", torch.float64).numpy()
+        h = None if clearance is None else clearance.detach().to("cpu", torch.float64).numpy().reshape(-1)
         parts = np.array_split(np.arange(len(ids)), min(self.num_threads, len(ids)))
-        self._map(self._settle_chunk, [(ids[p], c[p], int(num_steps)) for p in parts if len(p)])
+        self._map(self._settle_chunk, [(ids[p], c[p], int(num_steps), None if h is None else h[p]) for p in parts if len(p)])
 
     @property
     def state(self) -> SimState:

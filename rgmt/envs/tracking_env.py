@@ -205,6 +205,12 @@ class G1TrackingEnv(EnvBase):
         with self._torch_threads():
             return self._reset_impl(tensordict, reset_clip, reset_frame)
 
+    def _reset_proc_data(self, tensordict, tensordict_reset):
+        # TorchRL merges the reset rows into the running tensordict here (one torch.where per
+        # key); those small ops are several times slower on torch's multi-threaded path.
+        with self._torch_threads():
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+
     def _start_tensor(self, value, name: str) -> Tensor:
         t = torch.as_tensor(0 if value is None else value, device=self.device).long().reshape(-1)
         if t.numel() == 1:
@@ -269,13 +275,8 @@ class G1TrackingEnv(EnvBase):
         self.sim.set_state(ids, qpos, qvel, reset=True)
         if rec.any():
             # lift each random pose so that its lowest body is `clearance` above the floor (no
-            # start inside it), using the kinematics set_state just computed; then drop and settle
-            rid = ids[rec]
-            lowest = self.sim.state_rows(rid).body_pos_w[..., 2].amin(-1)
-            lifted = qpos[rec].clone()
-            lifted[:, 2] += clearance - lowest
-            self.sim.set_state(rid, lifted, qvel[rec], reset=True)
-            self.sim.settle(rid, joints[rec], fr.settle_steps)
+            # start inside it), then drop it and let it settle, all in one simulator pass
+            self.sim.settle(ids[rec], joints[rec], fr.settle_steps, clearance=clearance)
         self.recovery_env[ids] = rec
         self.recovering[ids] = rec
         self.recovery_steps[ids] = 0
