@@ -5,7 +5,9 @@
     python recipes/noise_sweep.py --checkpoint CKPT --motions ../shared/motions --clips walk1_subject1 \\
         --levels 0 2 5 10 15 --out sweep_walk/
 
-Writes DIR/noise_sweep.csv (one row per policy and level, mean ± std over seeds) and
+By default the noise corrupts the policy's command window only (the PD anchor q_ref stays the
+clean reference, as in training); --noisy-pd-anchor also moves the anchor to the noisy current
+frame, which is what a robot fed by a noisy source experiences. Writes DIR/noise_sweep.csv (one row per policy and level, mean ± std over seeds) and
 DIR/noise_sweep.png (success, E_MPJPE, E_vel, E_acc against the level, one line per policy).
 """
 
@@ -31,6 +33,8 @@ def main(argv=None) -> int:
     p.add_argument("--segment-s", type=float, default=10.0)
     p.add_argument("--max-segments-per-clip", type=int, default=None)
     p.add_argument("--obs-noise", type=float, default=None, help="observation noise level (default: training's)")
+    p.add_argument("--noisy-pd-anchor", action="store_true",
+                   help="the noisy reference also sets the PD anchor q_ref (default: only the policy's window is noisy)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
@@ -38,7 +42,8 @@ def main(argv=None) -> int:
     library = make_library(args.motions, args.device)
     policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
-                           max_segments_per_clip=args.max_segments_per_clip, clips=tuple(args.clips))
+                           max_segments_per_clip=args.max_segments_per_clip, clips=tuple(args.clips),
+                           noisy_pd_anchor=args.noisy_pd_anchor)
     print(f"{'policy':<24} {'noise':>7} {'success':>8} {'MPJPE':>14} {'E_vel':>7} {'E_acc':>7}")
 
     def show(r):
@@ -49,7 +54,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     csv_path = write_sweep_csv(rows, out / "noise_sweep.csv")
     clips = ", ".join(args.clips) if args.clips else f"{library.num_clips} clips"
-    png = plot_sweep(rows, out / "noise_sweep.png", title=f"command noise sweep ({clips}, {len(cfg.seeds)} seeds)")
+    anchor = "noisy window and PD anchor" if args.noisy_pd_anchor else "noisy window, clean PD anchor"
+    png = plot_sweep(rows, out / "noise_sweep.png", title=f"command noise sweep ({clips}, {len(cfg.seeds)} seeds; {anchor})")
     print(f"wrote {csv_path}, {png}")
     return 0
 

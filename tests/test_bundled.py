@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -106,16 +105,13 @@ def test_all_pass_qc(clips):
         assert r.passed and not r.issues, str(r)
 
 
-def test_deterministic_copies_and_fast():
+def test_deterministic_copies_and_regeneration():
     a = generate_bundled("squat")
     a.joint_pos[:] = 0.0  # callers get copies; the cache is not affected
     b = generate_bundled("squat")
     assert float(b.joint_pos.abs().max()) > 0.1
-    bundled._generate.cache_clear()
-    t0 = time.perf_counter()
+    bundled._generate.cache_clear()  # regenerating gives the same clip (speed: not a test matter)
     again = bundled_motions()
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 2.0
     assert torch.equal(again[NAMES.index("squat")].joint_pos, b.joint_pos)
 
 

@@ -115,7 +115,7 @@ def test_zero_policy_evaluation_is_reproducible(library):
     assert all(0 < e["steps"] <= 30 for e in a.episodes)
     assert a.per_clip == b.per_clip and a.aggregate == b.aggregate
     for c in a.per_clip:
-        assert c["success"] == 1.0  # PD alone stays up for 0.6 s from the reference state
+        assert c["success"] == 1.0 and c["survival"] == 1.0  # PD alone stays up for 0.6 s from the reference state
         assert 0 < c["mpjpe_mm"] < 100 and c["frames"] == sum(e["steps"] for e in a.episodes if e["clip"] == c["clip"])
 
 
@@ -183,3 +183,13 @@ def test_noise_sweep_writes_csv_and_png(smoke_checkpoint, library, tmp_path):
     assert len(list(csv.DictReader(path.open()))) == 4
     png = plot_sweep(rows, tmp_path / "s.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_noisy_pd_anchor_moves_the_setpoint_only_under_noise(library):
+    base = dict(segment_s=0.4, seeds=(0,), max_segments_per_clip=1, clips=("squat",))
+    run = lambda **kw: evaluate(ZeroResidualPolicy(), library, G1TrackingEnvConfig(), TransformsConfig(),  # noqa: E731
+                                EvaluationConfig(**base, **kw)).aggregate
+    clean = run()
+    assert run(noisy_pd_anchor=True, command_noise_level=0.0) == clean  # anchor = the exact current frame
+    assert run(command_noise_level=5.0) == clean  # a = 0 ignores the noisy window
+    assert run(noisy_pd_anchor=True, command_noise_level=5.0)["mpjpe_mm"] != clean["mpjpe_mm"]

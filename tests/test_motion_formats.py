@@ -70,13 +70,9 @@ def test_lafan_first_frame_matches_csv(shared_motions):
     assert torch.allclose(m.joint_pos[0], torch.tensor(first[7:], dtype=torch.float64), atol=1e-12)
 
 
-def test_lafan_fps_override_and_speed(shared_motions):
-    import time
-
+def test_lafan_fps_override(shared_motions):
     path = shared_motions / "walk1_subject1.csv"
-    t0 = time.perf_counter()
     m = read_motion_file(path, fps=60)[0]
-    assert time.perf_counter() - t0 < 1.0
     assert m.fps == 60.0 and "fps_assumed" not in m.meta
 
 

@@ -115,6 +115,11 @@ class G1TrackingEnvConfig:
     # (1.0 recovers the paper's q_tar = q_ref + a).
     action_scale: str | float = "beyondmimic"
     action_clip: float = 10.0
+    # Where the PD anchor q_ref comes from: None = the clean library reference; a key (e.g.
+    # "noisy_command", written by CommandNoise(current_key=...)) = the joint part of that command
+    # frame in the step input, so that a corrupted reference also corrupts the setpoint, as it
+    # does on a robot fed by a noisy source (evaluation under command noise).
+    pd_anchor_key: str | None = None
     max_joint_velocity: float = 200.0  # rad/s or m/s: beyond this a world counts as unstable
     reward: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)

@@ -292,7 +292,14 @@ class G1TrackingEnv(EnvBase):
     def _step_impl(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg = self.config
         action = tensordict.get("action").to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
-        q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
+        if cfg.pd_anchor_key is None:
+            q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
+        else:
+            anchor = tensordict.get(cfg.pd_anchor_key, None)
+            if anchor is None:
+                raise KeyError(f"config.pd_anchor_key={cfg.pd_anchor_key!r} but the step input has no such key "
+                               "(add CommandNoise(current_key=...) / TransformsConfig.noisy_command_key)")
+            q_ref = anchor[..., 9 : 9 + g1.NUM_JOINTS].to(self.device)
         target = q_ref + self.action_scale * action
         xfrc = self._external_forces()
         unstable = self.sim.step(target, xfrc)

@@ -13,8 +13,9 @@ Protocol (what the numbers mean)
   levels); the policy acts deterministically (the Gaussian mean).
 * An episode **fails** when the paper's criterion fires: the root height deviates from the
   reference by more than 0.2 m. Its error metrics are averaged over the frames before the fall.
-* Per (clip, seed): success = fraction of the clip's segments without a fall; errors = means over
-  all valid frames of its segments. Per clip: mean ± std over seeds. A subset (and "all"): for
+* Per (clip, seed): success = fraction of the clip's segments without a fall; survival = mean
+  fraction of a segment tracked before its fall (1 for a success; tells a policy that falls
+  after 9 s from one that falls at once); errors = means over all valid frames of its segments. Per clip: mean ± std over seeds. A subset (and "all"): for
   each seed the mean over its clips (each clip weighs the same), then mean ± std over seeds.
 
 Metric definitions: :mod:`rgmt.evaluation.metrics`.
@@ -41,8 +42,8 @@ from rgmt.transforms import TransformsConfig
 
 __all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "ZeroResidualPolicy"]
 
-METRICS = ("success", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
-_ERRORS = METRICS[1:]
+METRICS = ("success", "survival", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
+_ERRORS = METRICS[2:]
 
 
 @dataclass
@@ -56,6 +57,7 @@ class EvaluationConfig:
     max_envs: int = 512  # segments are rolled out in batches of at most this many envs
     max_segments_per_clip: int | None = None  # None: every segment (set for quick looks)
     clips: tuple[str, ...] = ()  # evaluate only these clips (names); () = all
+    noisy_pd_anchor: bool = False  # command noise also moves the PD anchor q_ref (as on a robot)
     progress: bool = False
 
 
@@ -95,13 +97,13 @@ class EvaluationResult:
     meta: dict = field(default_factory=dict)
 
     def table(self, title: str = "") -> str:
-        head = f"{'clip':<36} {'subset':<14} {'success':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}"
+        head = f"{'clip':<36} {'subset':<14} {'success':>8} {'survive':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}"
         lines = ([title] if title else []) + [head, "-" * len(head)]
         rows = self.per_clip + [dict(v, clip=f"ALL {k}", subset=f"{v['clips']} clips") for k, v in self.subsets.items()]
         rows.append(dict(self.aggregate, clip="ALL (mean over clips)", subset=f"{len(self.per_clip)} clips"))
         for row in rows:
             lines.append(
-                f"{row['clip'][:36]:<36} {str(row.get('subset', ''))[:14]:<14} {100 * row['success']:>7.1f}% "
+                f"{row['clip'][:36]:<36} {str(row.get('subset', ''))[:14]:<14} {100 * row['success']:>7.1f}% {100 * row['survival']:>7.1f}% "
                 f"{row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} {row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f}"
             )
         return "\n".join(lines)
@@ -189,7 +191,8 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
 
 def _clip_seed_metrics(rows: list[dict]) -> dict:
     """Success over a clip's segments and frame-weighted errors (one clip, one seed)."""
-    m = {"success": float(np.mean([r["success"] for r in rows]))}
+    m = {"success": float(np.mean([r["success"] for r in rows])),
+         "survival": float(np.mean([r["frames"] / max(1, r["steps"]) for r in rows]))}
     for k in _ERRORS:
         count = sum(r[k + "_count"] for r in rows)
         m[k] = sum(r[k + "_sum"] for r in rows) / count if count else float("nan")
@@ -234,6 +237,9 @@ def evaluate(
         tcfg.command_noise.level = float(cfg.command_noise_level)
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
+    if cfg.noisy_pd_anchor:
+        tcfg.noisy_command_key = tcfg.noisy_command_key or "noisy_command"
+        env_cfg.pd_anchor_key = tcfg.noisy_command_key
     names = library.clip_names
     unknown = [c for c in cfg.clips if c not in names]
     if unknown:
@@ -269,5 +275,6 @@ def evaluate(
         for name in dict.fromkeys(present):
             result.subsets[name] = group([c for c in chosen if subset_of[c] == name])
     result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
-                   "command_noise_level": tcfg.command_noise.level, "fps": library.fps, "segments": len(segs)}
+                   "command_noise_level": tcfg.command_noise.level,
+                   "noisy_pd_anchor": cfg.noisy_pd_anchor, "fps": library.fps, "segments": len(segs)}
     return result

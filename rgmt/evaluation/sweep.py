@@ -16,7 +16,7 @@ from typing import Sequence
 from rgmt.evaluation.rollout import METRICS, EvaluationConfig, evaluate
 
 PAPER_LEVELS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)  # 0 … 1500 %
-_LABELS = {"success": "success rate (%)", "mpjpe_mm": "E_MPJPE (mm)", "mpkpe_mm": "E_MPKPE (mm)",
+_LABELS = {"success": "success rate (%)", "survival": "segment tracked before a fall (%)", "mpjpe_mm": "E_MPJPE (mm)", "mpkpe_mm": "E_MPKPE (mm)",
            "vel_mm_per_frame": "E_vel (mm/frame)", "acc_mm_per_frame2": "E_acc (mm/frame²)"}
 
 
@@ -51,7 +51,7 @@ def write_sweep_csv(rows: list[dict], path: str | Path) -> Path:
     return path
 
 
-def plot_sweep(rows: list[dict], path: str | Path, metrics: Sequence[str] = ("success", "mpjpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2"),
+def plot_sweep(rows: list[dict], path: str | Path, metrics: Sequence[str] = ("success", "survival", "mpjpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2"),
                title: str = "") -> Path:
     """Each metric against the noise level (%), one line per policy, ± std over seeds shaded."""
     import matplotlib
@@ -64,7 +64,7 @@ def plot_sweep(rows: list[dict], path: str | Path, metrics: Sequence[str] = ("su
         for name in dict.fromkeys(r["policy"] for r in rows):
             pts = sorted((r for r in rows if r["policy"] == name), key=lambda r: r["level"])
             x = [r["percent"] for r in pts]
-            scale = 100.0 if m == "success" else 1.0
+            scale = 100.0 if m in ("success", "survival") else 1.0
             y = [scale * r[m] for r in pts]
             s = [scale * r.get(m + "_std", 0.0) for r in pts]
             ax.plot(x, y, marker="o", label=name)

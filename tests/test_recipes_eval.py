@@ -1,0 +1,46 @@
+"""The evaluation-side recipes run end to end and write what their docstrings promise."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+def recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}", RECIPES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert recipe("evaluate").main(["--checkpoint", str(smoke_checkpoint), "--zero-policy", "--out", str(out), "--seeds", "1",
+                                    "--segment-s", "0.2", "--max-segments-per-clip", "1", "--quiet"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert set(doc["policies"]) == {"train_full@2", "zero-residual"}
+    assert (out / "metrics.csv").is_file() and "Table (a)" in (out / "table.txt").read_text()
+    assert "zero-residual" in capsys.readouterr().out
+
+
+def test_export_then_run_in_plain_mujoco(smoke_checkpoint, tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    out = tmp_path / "export"
+    assert recipe("export_onnx").main(["--checkpoint", str(smoke_checkpoint), "--out", str(out), "--references", "--no-torchscript"]) == 0
+    report = json.loads((out / "export_report.json").read_text())
+    assert report["parity_random"] < 1e-4 and report["parity_real"] < 1e-4
+    from rgmt.deploy.mujoco_runner import main as runner
+
+    ref = out / "references" / "stand.npz"
+    assert runner(["--onnx", str(out / "policy.onnx"), "--reference", str(ref), "--steps", "10", "--json", str(tmp_path / "r.json")]) == 0
+    (res,) = json.loads((tmp_path / "r.json").read_text())
+    assert res["clip"] == "stand" and res["steps"] == 10
+    assert recipe("stream_demo").main(["--onnx", str(out / "policy.onnx"), "--reference", str(ref), "--steps", "10",
+                                       "--json", str(tmp_path / "s.json")]) == 0
+    demo = json.loads((tmp_path / "s.json").read_text())
+    assert demo["stats"]["windows"] == 10 and demo["delay_s"] > 0
