@@ -167,7 +167,7 @@ def test_reports_write_json_csv_and_table_a(library, tmp_path):
     rows = list(csv.DictReader(cs.open()))
     assert [x["level"] for x in rows] == ["clip"] * 3 + ["subset"] * 2 + ["all"]
     text = table_a({"zero": r, "zero again": r})
-    assert "calm" in text and "active" in text and text.count("±") == 4
+    assert "calm" in text and "active" in text and text.count("±") == 6  # calm, active, all × two rows
 
 
 def test_noise_sweep_writes_csv_and_png(smoke_checkpoint, library, tmp_path):
@@ -193,3 +193,16 @@ def test_noisy_pd_anchor_moves_the_setpoint_only_under_noise(library):
     assert run(noisy_pd_anchor=True, command_noise_level=0.0) == clean  # anchor = the exact current frame
     assert run(command_noise_level=5.0) == clean  # a = 0 ignores the noisy window
     assert run(noisy_pd_anchor=True, command_noise_level=5.0)["mpjpe_mm"] != clean["mpjpe_mm"]
+
+
+def test_worst_episodes_put_early_falls_first():
+    from rgmt.evaluation import EvaluationResult
+    from rgmt.evaluation.videos import worst_episodes
+
+    def ep(clip, start, success, frames, mpjpe):
+        return {"clip_index": clip, "clip": f"c{clip}", "start": start, "steps": 100, "success": success, "frames": frames,
+                "seed": 0, "mpjpe_mm_sum": mpjpe * frames, "mpjpe_mm_count": frames}
+
+    r = EvaluationResult(episodes=[ep(0, 0, True, 100, 90.0), ep(1, 0, False, 80, 20.0), ep(2, 0, False, 10, 30.0),
+                                   ep(3, 0, True, 100, 40.0), ep(2, 0, False, 12, 30.0)])  # last: same segment, other seed
+    assert [(e["clip_index"], e["frames"]) for e in worst_episodes(r, 4)] == [(2, 10), (1, 80), (0, 100), (3, 100)]

@@ -23,7 +23,8 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert recipe("evaluate").main(["--checkpoint", str(smoke_checkpoint), "--zero-policy", "--out", str(out), "--seeds", "1",
                                     "--segment-s", "0.2", "--max-segments-per-clip", "1", "--quiet"]) == 0
     doc = json.loads((out / "metrics.json").read_text())
-    assert set(doc["policies"]) == {"train_full@2", "zero-residual"}
+    names = set(doc["policies"])
+    assert "zero-residual" in names and {n for n in names if n.endswith("@2")} == {f"{smoke_checkpoint.parent.parent.name}@2"}
     assert (out / "metrics.csv").is_file() and "Table (a)" in (out / "table.txt").read_text()
     assert "zero-residual" in capsys.readouterr().out
 

@@ -169,7 +169,8 @@ def resolve_policies(checkpoints=(), onnx=(), zero_policy: bool = False, device=
     for path in checkpoints:
         lp = load_checkpoint_policy(path, device=device, library=library)
         first_cfg = first_cfg or lp.config
-        out.append(PolicyUnderTest(unique(f"{lp.config.run.name}@{lp.iteration}"), lp.actor, lp.config.env, lp.config.transforms))
+        run = Path(lp.config.run.run_dir).name or lp.config.run.name
+        out.append(PolicyUnderTest(unique(f"{run}@{lp.iteration}"), lp.actor, lp.config.env, lp.config.transforms))
     for path in onnx:
         cfg = _configs_for_onnx(path, TrainConfig())
         out.append(PolicyUnderTest(unique(f"onnx:{Path(path).parent.name or Path(path).stem}"), OnnxPolicy(path), cfg.env, cfg.transforms))

@@ -51,7 +51,7 @@ def write_metrics(out_dir: str | Path, results: Mapping[str, EvaluationResult], 
 def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None = None) -> str:
     """The paper's Table (a) layout: methods × subsets, Succ. and E_MPJPE (mean ± std over seeds)."""
     first = next(iter(results.values()))
-    names = subsets or list(first.subsets) or ["all"]
+    names = subsets or ([*first.subsets, "all"] if first.subsets else ["all"])
     def cell(r: EvaluationResult, s: str) -> str:
         m = r.aggregate if s == "all" or not r.subsets else r.subsets.get(s)
         if m is None:
