@@ -248,3 +248,9 @@ def test_partial_reset_through_the_paper_stack_keeps_other_rows(stand_library):
     assert (out[keys.PROPRIO][~keep].abs().sum(-1) > 0).all()
     assert torch.equal(out[keys.COMMAND][~keep], base._reference(base.clip[~keep], base.frame[~keep])["command"])
     env.close()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error a CPU-only install gives")
+def test_cuda_request_without_cuda_is_a_clear_error():
+    with pytest.raises(RuntimeError, match="no CUDA device"):
+        G1TrackingEnv(None, num_envs=2, device="cuda")

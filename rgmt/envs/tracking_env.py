@@ -44,8 +44,17 @@ INFO_FLOAT_KEYS = REWARD_TERMS + ("assist_force",)
 INFO_BOOL_KEYS = ("unstable", "recovery_success", "recovery_failure", "fell")
 
 
+def check_device(device) -> torch.device:
+    """The device, or a clear error when CUDA is asked for and torch sees none."""
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device {device} was requested but torch sees no CUDA device (torch {torch.__version__})")
+    return device
+
+
 def make_library(motions, device) -> MotionLibrary:
     """``None`` → bundled clips; a MotionLibrary; a saved library (.pt); or motion files/folders."""
+    device = check_device(device)
     if motions is None:
         return MotionLibrary.bundled(device=device)
     if isinstance(motions, MotionLibrary):
@@ -68,7 +77,7 @@ class G1TrackingEnv(EnvBase):
         seed: int | None = None,
         model: mujoco.MjModel | None = None,
     ):
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        super().__init__(device=check_device(device), batch_size=torch.Size([num_envs]))
         self.config = cfg = copy.deepcopy(config) if config is not None else G1TrackingEnvConfig()
         self.num_envs = n = int(num_envs)
         self.motion_library = lib = make_library(motions, self.device)
