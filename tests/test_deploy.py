@@ -60,6 +60,8 @@ def test_bundle_files_metadata_and_parity(bundle):
     assert meta.window_half_length == lp.config.transforms.window_half_length
     assert meta.control_dt == pytest.approx(0.02) and meta.decimation == 4
     assert meta.inputs["proprio_history"] == ["batch", meta.history_length, 93]
+    lo, hi = np.array(meta.start_joint_lower), np.array(meta.start_joint_upper)
+    assert lo.shape == (29,) and (lo < hi).all() and (lo >= model.jnt_range[1:, 0]).all()  # the env's soft limits
 
 
 def test_metadata_errors_name_the_problem(tmp_path):

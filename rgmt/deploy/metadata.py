@@ -70,6 +70,10 @@ class PolicyMetadata:
     root_body: str = "pelvis"
     keypoint_bodies: list[str] = field(default_factory=list)
     fall_height_threshold: float = 0.2
+    # The training env clamps start joint positions into these (its soft joint limits), so a
+    # runner that starts from a reference state does the same to reproduce it; None: no clamp.
+    start_joint_lower: list[float] | None = None
+    start_joint_upper: list[float] | None = None
     observation_noise: str = "none at deployment (training added uniform noise to actor_proprio)"
     training: dict = field(default_factory=dict)
     format_version: int = FORMAT_VERSION

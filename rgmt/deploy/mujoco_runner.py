@@ -177,6 +177,8 @@ def run_clip(
     # reset to the reference state (as the env's reference state initialisation, without noise)
     f = start_frame
     data.qpos[:3], data.qpos[3:7], data.qpos[7:] = reference.root_pos[f], reference.root_quat[f], reference.joint_pos[f]
+    if meta.start_joint_lower is not None:
+        data.qpos[7:] = np.clip(data.qpos[7:], meta.start_joint_lower, meta.start_joint_upper)
     data.qvel[:3] = reference.root_lin_vel_w[f]
     data.qvel[3:6] = quat_apply_inverse(reference.root_quat[f], reference.root_ang_vel_w[f])
     data.qvel[6:] = reference.joint_vel[f]

@@ -59,6 +59,8 @@ def make_library(motions, device) -> MotionLibrary:
         return MotionLibrary.bundled(device=device)
     if isinstance(motions, MotionLibrary):
         return motions.to(device)
+    if isinstance(motions, (list, tuple)) and len(motions) == 1:
+        motions = motions[0]
     if isinstance(motions, (str, Path)) and str(motions).endswith(".pt"):
         return MotionLibrary.load(motions, device=device)
     return MotionLibrary.from_paths(motions, device=device)

@@ -180,6 +180,8 @@ def policy_metadata(actor: nn.Module, env, training: dict | None = None):
         root_body=g1.ROOT_BODY,
         keypoint_bodies=list(g1.KEYPOINT_BODIES),
         fall_height_threshold=float(base.config.termination.fall_height_threshold),
+        start_joint_lower=floats(base.soft_lower.cpu()),
+        start_joint_upper=floats(base.soft_upper.cpu()),
         training=dict(training or {}),
     )
 
