@@ -151,3 +151,21 @@ def test_numpy_quaternions_match_torch():
     assert np.allclose(npmath.quat_apply_inverse(an, vn), tq.quat_apply_inverse(a, v).numpy())
     assert np.allclose(npmath.quat_log(an), tq.quat_log(a).numpy(), atol=1e-9)
     assert np.allclose(npmath.quat_slerp(an, bn, 0.3), tq.quat_slerp(a, b, 0.3).numpy())
+
+
+def test_runner_matches_env_where_the_start_is_clamped(bundle, shared_motions, tmp_path):
+    """sub3_largebox's first frame lies outside the soft joint limits the env clamps starts into."""
+    out, _, lp, _ = bundle
+    lib = MotionLibrary.from_paths([shared_motions / "sub3_largebox_003_mj.npz"])
+    env_start = make_env(lib, 1, lp.config.env, lp.config.transforms)
+    try:
+        base = env_start.base_env
+        q0 = lib.frames["joint_pos"][0]
+        assert bool(((q0 < base.soft_lower) | (q0 > base.soft_upper)).any())
+    finally:
+        env_start.close()
+    cfg = EvaluationConfig(segment_s=0.4, seeds=(0,), observation_noise_level=0.0, command_noise_level=0.0, max_segments_per_clip=1)
+    env_result = evaluate(OnnxPolicy(out / "policy.onnx"), lib, lp.config.env, lp.config.transforms, cfg)
+    ref = load_reference(lib.export_reference(0, tmp_path / "box.npz"))
+    run = run_clip(OnnxTracker(out / "policy.onnx"), ref, steps=env_result.episodes[0]["steps"])
+    assert run.mpjpe_mm == pytest.approx(env_result.per_clip[0]["mpjpe_mm"], rel=1e-4)
