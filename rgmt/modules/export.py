@@ -224,6 +224,11 @@ def export_policy_bundle(actor: nn.Module, env, out_dir: str | os.PathLike, trai
 
     from rgmt.robot import g1
 
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError as err:
+        raise ImportError(f"exporting a policy bundle needs onnx and onnxruntime ({err}): pip install 'rgmt[deploy]'") from err
     out = os.fspath(out_dir)
     os.makedirs(out, exist_ok=True)
     onnx_path = os.path.join(out, "policy.onnx")
