@@ -23,6 +23,7 @@ torch. Numbers only, no assertions.
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import tempfile
 import time
@@ -33,10 +34,10 @@ import numpy as np
 import torch
 from tensordict.nn import InteractionType, set_interaction_type
 
-from rgmt.modules import DeterministicActor, make_actor_critic, parameter_counts
+from rgmt.evaluation.policies import build_actor, load_checkpoint_policy
+from rgmt.modules import DeterministicActor, parameter_counts
 from rgmt.modules.export import export_onnx
 from rgmt.motion.library import MotionLibrary
-from rgmt.training.checkpoint import load_checkpoint
 from rgmt.training.config import PRESETS, TrainConfig
 from rgmt.training.environment import make_env
 
@@ -77,12 +78,11 @@ def ort_session(path: str):
     return ort.InferenceSession(path, sess_options=so, providers=["CPUExecutionProvider"])
 
 
-def build(cfg: TrainConfig, variant: tuple[str, str], state: dict | None, env):
-    actor, _ = make_actor_critic(env.observation_spec, env.action_spec, history_encoder=variant[0],
-                                 command_encoder=variant[1], config=cfg.model)
-    if state is not None:
-        actor.load_state_dict(state)
-    return actor.eval()
+def build(cfg: TrainConfig, variant: tuple[str, str], env):
+    """An untrained actor of ``variant`` (history encoder, command encoder) for ``env``'s specs."""
+    cfg = copy.deepcopy(cfg)
+    cfg.arch.history_encoder, cfg.arch.command_encoder = variant
+    return build_actor(cfg, env).eval()
 
 
 def bench_variant(name: str, actor, td, args, tmp: Path) -> list[tuple]:
@@ -124,15 +124,15 @@ def main() -> None:
 
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    state = None
+    loaded = None
+    library = MotionLibrary.bundled()
     if args.checkpoint:
-        ckpt = load_checkpoint(args.checkpoint)
-        cfg = TrainConfig.from_dict(ckpt["config"])
-        state = ckpt["actor"]
+        loaded = load_checkpoint_policy(args.checkpoint, library=library)
+        cfg = loaded.config
         arch = (cfg.arch.history_encoder, cfg.arch.command_encoder)
         name = next((k for k, v in VARIANTS.items() if v == arch), "+".join(arch))
         variants = {name: arch}
-        source = f"checkpoint {args.checkpoint} (iteration {ckpt.get('iteration', '?')})"
+        source = f"checkpoint {args.checkpoint} (iteration {loaded.iteration})"
     else:
         cfg = TrainConfig()
         if args.preset != "none":
@@ -140,7 +140,7 @@ def main() -> None:
         variants = {k: VARIANTS[k] for k in args.arch}
         source = f"untrained, ModelConfig of preset {args.preset!r}" if args.preset != "none" else "untrained, paper-size ModelConfig"
     # the observation specs and a real observation of one world (the clips do not change the shapes)
-    env = make_env(MotionLibrary.bundled(), 1, cfg.env, cfg.transforms, device="cpu", seed=args.seed)
+    env = make_env(library, 1, cfg.env, cfg.transforms, device="cpu", seed=args.seed)
     td = env.reset()
 
     versions = f"torch {torch.__version__}"
@@ -158,7 +158,7 @@ def main() -> None:
     print(f"{'variant':<9} {'backend':<12} {'params':>9} {'median_ms':>10} {'p99_ms':>8} {'budget_used':>12} {'max|Δa|':>9}")
     with tempfile.TemporaryDirectory(prefix="rgmt_latency_") as tmp:
         for name, variant in variants.items():
-            actor = build(cfg, variant, state, env)
+            actor = loaded.actor if loaded is not None else build(cfg, variant, env)
             params = parameter_counts(actor)["actor"]
             for vname, backend, med, p99, dev in bench_variant(name, actor, td, args, Path(tmp)):
                 print(f"{vname:<9} {backend:<12} {params:>9,} {med:>10.3f} {p99:>8.3f} "

@@ -20,8 +20,7 @@ from pathlib import Path
 import torch
 
 from rgmt.envs.tracking_env import make_library
-from rgmt.modules import make_actor_critic
-from rgmt.training.checkpoint import load_checkpoint
+from rgmt.evaluation.policies import build_actor, load_checkpoint_policy
 from rgmt.training.config import TrainConfig
 from rgmt.viz.attention import (
     attention_noise_comparison,
@@ -45,24 +44,16 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     torch.manual_seed(args.seed)
+    library = make_library(args.motions, "cpu")
     if args.checkpoint:
-        ckpt = load_checkpoint(args.checkpoint)
-        cfg = TrainConfig.from_dict(ckpt["config"])
+        loaded = load_checkpoint_policy(args.checkpoint, library=library)
+        cfg, actor = loaded.config, loaded.actor
+        env = make_attention_env(library, cfg.env, cfg.transforms, seed=args.seed)
     else:
         warnings.warn("no --checkpoint: plotting an UNTRAINED actor (default architecture)", stacklevel=1)
-        ckpt, cfg = None, TrainConfig()
-    motions = args.motions
-    if motions is not None and len(motions) == 1:
-        motions = motions[0]
-    library = make_library(motions, "cpu")
-    env = make_attention_env(library, cfg.env, cfg.transforms, seed=args.seed)
-    actor, _ = make_actor_critic(
-        env.observation_spec, env.action_spec, history_encoder=cfg.arch.history_encoder,
-        command_encoder=cfg.arch.command_encoder, config=cfg.model,
-    )
-    if ckpt is not None:
-        actor.load_state_dict(ckpt["actor"])
-    actor.eval()
+        cfg = TrainConfig()
+        env = make_attention_env(library, cfg.env, cfg.transforms, seed=args.seed)
+        actor = build_actor(cfg, env).eval()
 
     try:
         clean, noisy = attention_noise_comparison(

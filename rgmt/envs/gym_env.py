@@ -121,7 +121,7 @@ class G1TrackingGymEnv(gymnasium.Env):
         if seed is not None:
             self.env.set_seed(int(seed), static_seed=True)
         options = dict(options or {})
-        start = None
+        start = {}
         if "clip" in options or "frame" in options:
             lib = self.env.motion_library
             clip = options.get("clip", 0)
@@ -129,18 +129,8 @@ class G1TrackingGymEnv(gymnasium.Env):
                 if clip not in lib.clip_names:
                     raise KeyError(f"no clip named {clip!r} (have {lib.clip_names})")
                 clip = lib.clip_names.index(clip)
-            clip, frame = int(clip), int(options.get("frame", 0))
-            if not 0 <= clip < lib.num_clips:
-                raise IndexError(f"clip {clip} out of range [0, {lib.num_clips})")
-            length = int(lib.clip_length[clip])
-            if not 0 <= frame < length:
-                raise IndexError(f"frame {frame} out of range [0, {length}) for clip {clip}")
-            dev = self.env.device
-            start = TensorDict(
-                {"reset_clip": torch.tensor([clip], device=dev), "reset_frame": torch.tensor([frame], device=dev)},
-                batch_size=[1], device=dev,
-            )
-        td = self.env.reset(start)
+            start = {"reset_clip": int(clip), "reset_frame": int(options.get("frame", 0))}  # range-checked by the env
+        td = self.env.reset(**start)
         return self._obs(td), self._info(td, with_terms=False)
 
     def step(self, action):

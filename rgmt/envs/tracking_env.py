@@ -209,10 +209,7 @@ class G1TrackingEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, reset_clip=None, reset_frame=None, **kwargs) -> TensorDictBase:
         """Explicit starts (evaluation) are keyword arguments, ``env.reset(reset_clip=c, reset_frame=f)``
         with ints or [N] int tensors, so they pass through ``TransformedEnv`` (which forwards reset
-        kwargs but only the reset and state keys of the input). On the bare env the same names
-        also work as keys of the input tensordict."""
-        if reset_clip is None and tensordict is not None and "reset_clip" in tensordict.keys():
-            reset_clip, reset_frame = tensordict.get("reset_clip"), tensordict.get("reset_frame", None)
+        kwargs but only the reset and state keys of the input tensordict)."""
         with self._torch_threads():
             return self._reset_impl(tensordict, reset_clip, reset_frame)
 
@@ -237,10 +234,14 @@ class G1TrackingEnv(EnvBase):
         if reset_clip is not None:
             clip, frame = self._start_tensor(reset_clip, "reset_clip"), self._start_tensor(reset_frame, "reset_frame")
             lib = self.motion_library
-            if bool(((clip < 0) | (clip >= lib.num_clips)).any()):
-                raise IndexError(f"reset_clip out of range [0, {lib.num_clips})")
-            if bool(((frame < 0) | (frame >= lib.clip_length[clip])).any()):
-                raise IndexError("reset_frame beyond the end of its clip")
+            bad = (clip < 0) | (clip >= lib.num_clips)
+            if bool(bad.any()):
+                raise IndexError(f"reset_clip {int(clip[bad][0])} out of range [0, {lib.num_clips})")
+            length = lib.clip_length[clip]
+            bad = (frame < 0) | (frame >= length)
+            if bool(bad.any()):
+                i = int(bad.nonzero()[0, 0])
+                raise IndexError(f"reset_frame {int(frame[i])} out of range [0, {int(length[i])}) for clip {int(clip[i])}")
             start = (clip[ids], frame[ids])
         if ids.numel():
             self._reset_rows(ids, start)

@@ -137,7 +137,9 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
         return bp, rp
 
     td = env.reset(reset_clip=clip, reset_frame=start)
-    history = [(*positions(), torch.ones(n, dtype=torch.bool, device=dev))]  # the reset frame
+    # the last three frames' keypoints (robot, reference) and validity, for E_vel and E_acc
+    bp0, rp0 = positions()
+    history = [(bp0[:, kp], rp0[:, kp], torch.ones(n, dtype=torch.bool, device=dev))]  # the reset frame
     horizon = int(steps.max())
     bar = None
     if progress:
@@ -156,14 +158,13 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                 alive &= ~fell
                 valid = alive & in_seg
                 bp, rp = positions()
-                history = (history + [(bp, rp, valid)])[-3:]
+                bk, rk = bp[:, kp], rp[:, kp]
+                history = (history + [(bk, rk, valid)])[-3:]
                 f = valid.double()
                 sums["mpjpe_mm"] += metrics.mpjpe(bp[None], rp[None], root=root).double() * f
-                sums["mpkpe_mm"] += metrics.mpkpe(bp[None, :, kp], rp[None, :, kp]).double() * f
+                sums["mpkpe_mm"] += metrics.mpkpe(bk[None], rk[None]).double() * f
                 counts["pos"] += f
-                b = torch.stack([h[0][:, kp] for h in history])
-                r = torch.stack([h[1][:, kp] for h in history])
-                v = torch.stack([h[2] for h in history])
+                b, r, v = (torch.stack(x) for x in zip(*history))
                 if len(history) >= 2:
                     ok = (v[-1] & v[-2]).double()
                     sums["vel_mm_per_frame"] += metrics.velocity_error(b[-2:], r[-2:]).double() * ok

@@ -26,9 +26,6 @@ def worst_episodes(result: EvaluationResult, k: int) -> list[dict]:
 def record_worst(policy, library, env_config, transforms_config, result: EvaluationResult, out_dir, k: int = 3,
                  max_steps: int = 500, device: str = "cpu") -> list[Path]:
     """Render the ``k`` worst episodes (robot and reference ghost) to ``out_dir/<clip>_<start>.mp4``."""
-    import torch
-    from tensordict import TensorDict
-
     from rgmt.training.environment import evaluation_env_config, make_env
     from rgmt.viz.render import gl_available, gl_unavailable_reason, record_rollout
 
@@ -38,7 +35,7 @@ def record_worst(policy, library, env_config, transforms_config, result: Evaluat
     paths = []
     for e in worst_episodes(result, k):
         env = make_env(library, 1, evaluation_env_config(env_config), transforms_config, device=device, seed=e["seed"])
-        start = TensorDict({"reset_clip": torch.tensor([e["clip_index"]]), "reset_frame": torch.tensor([e["start"]])}, batch_size=[1])
+        start = {"reset_clip": e["clip_index"], "reset_frame": e["start"]}
         path = out / f"{e['clip'][:40]}_{e['start']:05d}.mp4"
         try:
             record_rollout(env, policy, steps=min(e["steps"], max_steps), path=path, start=start)

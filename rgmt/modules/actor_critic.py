@@ -295,6 +295,16 @@ def actor_net(actor: nn.Module) -> TrackingActorNet:
     raise ValueError("no TrackingActorNet found in this actor")
 
 
+def actor_backbone(actor: nn.Module):
+    """The ``TensorDictModule`` that feeds the actor's ``TrackingActorNet`` (its ``in_keys`` are the
+    net's inputs), or ``None`` when ``actor`` is the bare net."""
+    net = actor_net(actor)
+    for m in actor.modules():
+        if isinstance(m, TensorDictModule) and m.module is net:
+            return m
+    return None
+
+
 def _count(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 

@@ -20,11 +20,10 @@ import contextlib
 import os
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
 
 from .. import keys as K
-from .actor_critic import TrackingActorNet, actor_net
+from .actor_critic import TrackingActorNet, actor_backbone, actor_net
 
 __all__ = ["DeterministicActor", "example_inputs", "export_torchscript", "export_program", "export_onnx",
            "policy_metadata", "attach_metadata", "onnx_parity", "export_policy_bundle"]
@@ -36,10 +35,8 @@ class DeterministicActor(nn.Module):
     def __init__(self, actor: nn.Module):
         super().__init__()
         self.net: TrackingActorNet = actor if isinstance(actor, TrackingActorNet) else actor_net(actor)
-        self.uses_mask = False
-        for m in actor.modules():
-            if isinstance(m, TensorDictModule) and m.module is self.net:
-                self.uses_mask = K.COMMAND_WINDOW_MASK in m.in_keys
+        backbone = None if isinstance(actor, TrackingActorNet) else actor_backbone(actor)
+        self.uses_mask = backbone is not None and K.COMMAND_WINDOW_MASK in backbone.in_keys
 
     @property
     def input_names(self) -> list[str]:

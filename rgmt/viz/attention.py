@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import InteractionType, TensorDictModule, set_interaction_type
+from tensordict.nn import InteractionType, set_interaction_type
 
 from rgmt import keys as K
-from rgmt.modules.actor_critic import TrackingActorNet, actor_net
+from rgmt.modules.actor_critic import TrackingActorNet, actor_backbone, actor_net
 from rgmt.training.environment import evaluation_env_config, make_env
 from rgmt.transforms import CommandNoise, find_transform, seed_transforms
 
@@ -104,13 +104,6 @@ def _attention_net(actor) -> TrackingActorNet:
     return net
 
 
-def _backbone(actor, net: TrackingActorNet) -> TensorDictModule | None:
-    for m in actor.modules():
-        if isinstance(m, TensorDictModule) and m.module is net:
-            return m
-    return None
-
-
 def make_attention_env(library, env_config, transforms_config, device: str = "cpu", seed: int = 0):
     """One evaluation world on ``library``: the paper's transform stack, deterministic starts."""
     return make_env(library, 1, evaluation_env_config(env_config), transforms_config, device=device, seed=seed)
@@ -149,7 +142,7 @@ def record_attention(
     clip's last frame if that comes before ``steps``.
     """
     net = _attention_net(actor)
-    backbone = _backbone(actor, net)
+    backbone = actor_backbone(actor)
     base = env.base_env
     library = base.motion_library
     c = _clip_index(library, clip)

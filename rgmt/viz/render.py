@@ -27,12 +27,12 @@ import subprocess
 import sys
 import warnings
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import mujoco
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 __all__ = [
     "gl_available",
@@ -420,7 +420,7 @@ def record_rollout(
     path: str | Path | None = None,
     fps: float | None = None,
     renderer: RolloutRenderer | None = None,
-    start: TensorDictBase | None = None,
+    start: Mapping | None = None,
     **renderer_kwargs,
 ) -> list[np.ndarray]:
     """Run ``policy`` for ``steps`` steps from a reset and return the frames of world 0 (``steps + 1``).
@@ -429,8 +429,8 @@ def record_rollout(
     when the policy reads transformed keys); ``policy`` maps a tensordict to one with ``"action"``
     (``None``: zero residual actions, i.e. PD control on the reference). Done worlds are reset and
     go on; a frame shows the state after each step, before any reset. With ``path`` the frames are
-    also written by :func:`write_video` (at ``fps``, default the control rate). ``start`` is passed
-    to the first ``env.reset`` (e.g. ``"reset_clip"`` / ``"reset_frame"`` [N] to choose the starts).
+    also written by :func:`write_video` (at ``fps``, default the control rate). ``start`` holds keyword
+    arguments for the first ``env.reset`` (e.g. ``{"reset_clip": c, "reset_frame": f}`` to choose the starts).
     """
     policy = policy or _zero_policy
     own = renderer is None
@@ -439,11 +439,7 @@ def record_rollout(
     frames = []
     try:
         with torch.no_grad():
-            if start is not None and "reset_clip" in start.keys():
-                # explicit starts travel as reset kwargs (TransformedEnv drops unknown input keys)
-                td = env.reset(reset_clip=start["reset_clip"], reset_frame=start.get("reset_frame", None))
-            else:
-                td = env.reset(start)
+            td = env.reset(**(start or {}))
             frames.append(renderer.render())
             for _ in range(int(steps)):
                 td = env.step(policy(td))
@@ -518,7 +514,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.clip is not None:
         lib = env.motion_library
         clip = lib.clip_names.index(args.clip) if args.clip in lib.clip_names else int(args.clip)
-        start = TensorDict({"reset_clip": torch.tensor([clip]), "reset_frame": torch.tensor([args.frame])}, batch_size=[1])
+        start = {"reset_clip": clip, "reset_frame": args.frame}
     if args.zero_policy:
         policy = _zero_policy
     else:
