@@ -106,6 +106,7 @@ class DomainRandomizationConfig:
 @dataclass
 class G1TrackingEnvConfig:
     decimation: int = g1.DECIMATION  # physics steps per control step (never "frame_skip")
+    sim: str = "mujoco"  # simulator backend (rgmt.envs.sim.SIM_BACKENDS)
     num_threads: int = 0  # simulator threads; 0 = all cores
     # torch intra-op threads inside step/reset on CPU (0 = leave torch's setting). The env's tensors
     # are small; on 2 loaded cores, OpenMP sync made a 256-row gather 15 ms instead of 0.02 ms.

@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from rgmt.envs.config import DomainRandomizationConfig
+from rgmt.envs.sim.base import ModelRandomization
 from rgmt.robot import g1
 
 
@@ -30,28 +31,26 @@ class DomainRandomizer:
         self.drawn: dict[str, np.ndarray] = {}
 
     def randomize_models(self, generator: torch.Generator) -> dict[str, np.ndarray]:
-        """Draw and write per-world parameters (call once, before any reset)."""
+        """Draw per-world parameters and hand them to the backend (call once, before any reset)."""
         cfg, n = self.cfg, self.sim.num_envs
         nb, nu = self.sim.model.nbody, self.sim.model.nu
 
         def u(lo, hi, *shape):
-            return (lo + (hi - lo) * torch.rand(*shape, generator=generator)).numpy().astype(np.float64)
+            return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64)
 
-        friction = u(*cfg.foot_friction, n)
-        com = np.stack([u(-b, b, n) for b in cfg.torso_com_offset], axis=-1)
-        mass = u(*cfg.mass_scale, n, nb)
-        kp = u(*cfg.kp_scale, n, nu)
-        kd = u(*cfg.kd_scale, n, nu)
-        base = self.sim.model
-        for i, m in enumerate(self.sim.models):  # once at startup; the hot path never edits models
-            m.geom_friction[self.foot_geoms, 0] = friction[i]
-            m.body_ipos[self.torso] = base.body_ipos[self.torso] + com[i]
-            m.body_mass[1:] = base.body_mass[1:] * mass[i, 1:]
-            m.body_inertia[1:] = base.body_inertia[1:] * mass[i, 1:, None]
-            m.actuator_gainprm[:, 0] = base.actuator_gainprm[:, 0] * kp[i]
-            m.actuator_biasprm[:, 1] = base.actuator_biasprm[:, 1] * kp[i]
-            m.actuator_biasprm[:, 2] = base.actuator_biasprm[:, 2] * kd[i]
-        self.drawn = {"foot_friction": friction, "torso_com_offset": com, "mass_scale": mass, "kp_scale": kp, "kd_scale": kd}
+        params = ModelRandomization(
+            geom_ids=torch.as_tensor(self.foot_geoms, dtype=torch.long),
+            foot_friction=u(*cfg.foot_friction, n),
+            com_body=int(self.torso),
+            com_offset=torch.stack([u(-b, b, n) for b in cfg.torso_com_offset], dim=-1),
+            mass_scale=u(*cfg.mass_scale, n, nb),
+            kp_scale=u(*cfg.kp_scale, n, nu),
+            kd_scale=u(*cfg.kd_scale, n, nu),
+        )
+        self.sim.randomize_model(params)
+        self.drawn = {"foot_friction": params.foot_friction.numpy(), "torso_com_offset": params.com_offset.numpy(),
+                      "mass_scale": params.mass_scale.numpy(), "kp_scale": params.kp_scale.numpy(),
+                      "kd_scale": params.kd_scale.numpy()}
         return self.drawn
 
     def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:

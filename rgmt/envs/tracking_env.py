@@ -34,7 +34,7 @@ from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import DomainRandomizer
 from rgmt.envs.sampling import AdaptiveStartSampler, UniformStartSampler
-from rgmt.envs.sim import MujocoCpuBackend, SimBackend
+from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.math.quaternion import quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
@@ -98,8 +98,8 @@ class G1TrackingEnv(EnvBase):
         self._rng.manual_seed(0 if seed is None else int(seed))
 
         dr = cfg.domain_randomization
-        self.sim: SimBackend = MujocoCpuBackend(
-            self.model, n, decimation=self.decimation, device=dev,
+        self.sim: SimBackend = make_sim_backend(
+            cfg.sim, self.model, n, decimation=self.decimation, device=dev,
             num_threads=cfg.num_threads or None, max_joint_velocity=cfg.max_joint_velocity,
             per_env_models=dr.enabled,
         )

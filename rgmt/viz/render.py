@@ -223,7 +223,7 @@ class RolloutRenderer:
         self.env_index = int(env_index)
         if not 0 <= self.env_index < self.env.num_envs:
             raise IndexError(f"env_index {env_index} out of range for {self.env.num_envs} envs")
-        self.model: mujoco.MjModel = self.env.sim.models[self.env_index]
+        self.model: mujoco.MjModel = self.env.sim.world_model(self.env_index)
         self.width, self.height = int(width), int(height)
         self.ghost, self.markers = bool(ghost), bool(markers)
         self.ghost_rgba = np.asarray(ghost_rgba, dtype=np.float32)
@@ -295,7 +295,7 @@ class RolloutRenderer:
 
     def render(self, ghost: bool | None = None, markers: bool | None = None) -> np.ndarray:
         """The current frame of world ``env_index``: ``uint8 [height, width, 3]``."""
-        data = self.env.sim.datas[self.env_index]
+        data = self.env.sim.world_data(self.env_index)
         cam = self._camera
         if isinstance(cam, mujoco.MjvCamera):
             cam.lookat[:] = data.qpos[:3]

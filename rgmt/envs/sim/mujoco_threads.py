@@ -1,22 +1,9 @@
-"""The batched simulator backend: N MuJoCo worlds of one robot, stepped in parallel.
+"""The CPU backend that steps each world's ``mj_step`` from a persistent Python thread pool.
 
-The env talks to physics only through :class:`SimBackend`, a deliberately small interface:
-
-=========================  ====================================================================
-``step(ctrl, xfrc)``        ``decimation`` physics steps with joint targets ``ctrl`` [N, nu] and
-                            external body wrenches ``xfrc`` [N, nbody, 6] (world frame, force
-                            then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N]
-``set_state(ids, q, v)``    overwrite qpos/qvel of rows ``ids`` and recompute their kinematics
-                            (``reset=True`` also clears warm starts, warnings and forces)
-``settle(ids, ctrl, n, h)`` let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts),
-                            first lifted so that their lowest body origin is ``h`` [k] above z = 0
-``state``                   a :class:`SimState` of batched tensors on the env's device
-``state_rows(ids)``         the same for rows ``ids`` only
-=========================  ====================================================================
-
-:class:`MujocoCpuBackend` implements it with one ``MjData`` per world and a persistent thread pool
-running ``mj_step`` (which releases the GIL), each thread owning a contiguous chunk of worlds.
-A GPU backend (e.g. MuJoCo Warp) implements the same four members over device arrays.
+One ``MjData`` per world; each thread owns a contiguous chunk of worlds. ``mj_step`` releases the
+GIL, but the Python work between calls does not, so it does not scale with cores; it stays as the
+reference implementation of :class:`~rgmt.envs.sim.base.SimBackend` (the plainest mapping of the
+interface onto MuJoCo's C API).
 """
 
 from __future__ import annotations
@@ -24,53 +11,14 @@ from __future__ import annotations
 import copy
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Sequence
 
 import mujoco
 import numpy as np
 import torch
 from torch import Tensor
 
-
-# Simulated time a world starts from (s). MuJoCo's automatic reset of a diverged world sets d.time to 0,
-# so a clock below its value before a step reveals that reset (see _step_chunk).
-_CLOCK_EPOCH = 1.0e4
-
-
-@dataclass
-class SimState:
-    """Batched physics state as torch tensors (world frame, wxyz quaternions)."""
-
-    qpos: Tensor  # [N, nq]
-    qvel: Tensor  # [N, nv] (free joint: linear world, angular body frame; MuJoCo convention)
-    body_pos_w: Tensor  # [N, nbody-1, 3] bodies 1.. (world body dropped)
-    body_quat_w: Tensor  # [N, nbody-1, 4]
-    body_lin_vel_w: Tensor  # [N, nbody-1, 3] velocity of each body's origin
-    body_ang_vel_w: Tensor  # [N, nbody-1, 3]
-    contact_force: Tensor  # [N, nbody-1] norm of the external contact force on each body (N)
-
-    def rows(self, ids: Tensor) -> "SimState":
-        return SimState(**{k: v[ids] for k, v in self.__dict__.items()})
-
-
-class SimBackend(Protocol):
-    num_envs: int
-    decimation: int
-    physics_dt: float
-    device: torch.device
-    model: mujoco.MjModel
-
-    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor: ...
-
-    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None: ...
-
-    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int, clearance: Tensor | None = None) -> None: ...
-
-    @property
-    def state(self) -> SimState: ...
-
-    def state_rows(self, env_ids: Tensor) -> SimState: ...
+from rgmt.envs.sim.base import CLOCK_EPOCH as _CLOCK_EPOCH, ModelRandomization, SimState
 
 
 class MujocoCpuBackend:
@@ -259,6 +207,30 @@ class MujocoCpuBackend:
             body_ang_vel_w=ang,
             contact_force=force,
         )
+
+    def randomize_model(self, params: ModelRandomization) -> None:
+        """Write per-world parameters into the per-world model copies (startup only)."""
+        if self.models[0] is self.model and self.num_envs > 0:
+            raise RuntimeError("randomize_model needs per-world models: build the backend with per_env_models=True")
+        base = self.model
+        geoms = params.geom_ids.cpu().numpy()
+        np64 = lambda t: t.detach().to("cpu", torch.float64).numpy()  # noqa: E731
+        friction, com, mass = np64(params.foot_friction), np64(params.com_offset), np64(params.mass_scale)
+        kp, kd, b = np64(params.kp_scale), np64(params.kd_scale), params.com_body
+        for i, m in enumerate(self.models):  # once at startup; the hot path never edits models
+            m.geom_friction[geoms, 0] = friction[i]
+            m.body_ipos[b] = base.body_ipos[b] + com[i]
+            m.body_mass[1:] = base.body_mass[1:] * mass[i, 1:]
+            m.body_inertia[1:] = base.body_inertia[1:] * mass[i, 1:, None]
+            m.actuator_gainprm[:, 0] = base.actuator_gainprm[:, 0] * kp[i]
+            m.actuator_biasprm[:, 1] = base.actuator_biasprm[:, 1] * kp[i]
+            m.actuator_biasprm[:, 2] = base.actuator_biasprm[:, 2] * kd[i]
+
+    def world_model(self, index: int) -> mujoco.MjModel:
+        return self.models[index]
+
+    def world_data(self, index: int) -> mujoco.MjData:
+        return self.datas[index]
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)

@@ -1,0 +1,96 @@
+"""The simulator interface the env talks to, and the batched state it reads.
+
+The env talks to physics only through :class:`SimBackend`, a deliberately small interface:
+
+=========================  ====================================================================
+``step(ctrl, xfrc)``        ``decimation`` physics steps with joint targets ``ctrl`` [N, nu] and
+                            external body wrenches ``xfrc`` [N, nbody, 6] (world frame, force
+                            then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N]
+``set_state(ids, q, v)``    overwrite qpos/qvel of rows ``ids`` and recompute their kinematics
+                            (``reset=True`` also clears warm starts, warnings and forces)
+``settle(ids, ctrl, n, h)`` let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts),
+                            first lifted so that their lowest body origin is ``h`` [k] above z = 0
+``randomize_model(r)``      write per-world model parameters (:class:`ModelRandomization`) once,
+                            before the first reset
+``state``                   a :class:`SimState` of batched tensors on the env's device
+``state_rows(ids)``         the same for rows ``ids`` only
+``world_model(i)``          host ``MjModel`` / ``MjData`` of world ``i`` with its current state and
+``world_data(i)``           kinematics (rendering and inspection; never on the hot path)
+=========================  ====================================================================
+
+Backends live beside this module, one per file; :func:`rgmt.envs.sim.make_sim_backend` picks one
+by name (``G1TrackingEnvConfig.sim``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import mujoco
+import torch
+from torch import Tensor
+
+# Simulated time a world starts from (s). MuJoCo's automatic reset of a diverged world sets d.time to 0,
+# so a clock below its value before a step reveals that reset.
+CLOCK_EPOCH = 1.0e4
+
+
+@dataclass
+class SimState:
+    """Batched physics state as torch tensors (world frame, wxyz quaternions)."""
+
+    qpos: Tensor  # [N, nq]
+    qvel: Tensor  # [N, nv] (free joint: linear world, angular body frame; MuJoCo convention)
+    body_pos_w: Tensor  # [N, nbody-1, 3] bodies 1.. (world body dropped)
+    body_quat_w: Tensor  # [N, nbody-1, 4]
+    body_lin_vel_w: Tensor  # [N, nbody-1, 3] velocity of each body's origin
+    body_ang_vel_w: Tensor  # [N, nbody-1, 3]
+    contact_force: Tensor  # [N, nbody-1] norm of the external contact force on each body (N)
+
+    def rows(self, ids: Tensor) -> "SimState":
+        return SimState(**{k: v[ids] for k, v in self.__dict__.items()})
+
+
+@dataclass
+class ModelRandomization:
+    """Per-world model parameters drawn by :class:`~rgmt.envs.randomization.DomainRandomizer`.
+
+    ``geom_ids`` are the foot collision geoms whose sliding friction is replaced; scales multiply
+    the nominal model's values (masses and inertias together, so the radius of gyration is kept).
+    """
+
+    geom_ids: Tensor  # [G] long
+    foot_friction: Tensor  # [N] sliding friction of those geoms
+    com_body: int  # body whose COM is offset (the torso)
+    com_offset: Tensor  # [N, 3] m
+    mass_scale: Tensor  # [N, nbody] (index 0, the world body, is ignored)
+    kp_scale: Tensor  # [N, nu]
+    kd_scale: Tensor  # [N, nu]
+
+
+class SimBackend(Protocol):
+    num_envs: int
+    decimation: int
+    physics_dt: float
+    device: torch.device
+    model: mujoco.MjModel
+
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor: ...
+
+    def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None: ...
+
+    def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int, clearance: Tensor | None = None) -> None: ...
+
+    @property
+    def state(self) -> SimState: ...
+
+    def randomize_model(self, params: ModelRandomization) -> None: ...
+
+    def state_rows(self, env_ids: Tensor) -> SimState: ...
+
+    def world_model(self, index: int) -> mujoco.MjModel: ...
+
+    def world_data(self, index: int) -> mujoco.MjData: ...
+
+    def close(self) -> None: ...
