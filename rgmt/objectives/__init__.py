@@ -1,13 +1,14 @@
 """PPO objective wiring for the asymmetric tracker, the adaptive KL schedule and curriculum hooks."""
 
 from rgmt.objectives.curriculum import AssistForceCurriculum, CurriculumConfig, linear_anneal
-from rgmt.objectives.ppo import AdaptiveKLSchedule, PPOConfig, gaussian_kl, make_ppo_loss, measure_kl
+from rgmt.objectives.ppo import AdaptiveKLSchedule, PPOConfig, TrackingPPOLoss, gaussian_kl, make_ppo_loss, measure_kl
 
 __all__ = [
     "PPOConfig",
     "make_ppo_loss",
     "gaussian_kl",
     "measure_kl",
+    "TrackingPPOLoss",
     "AdaptiveKLSchedule",
     "CurriculumConfig",
     "AssistForceCurriculum",

@@ -1,6 +1,11 @@
 """PPO for the asymmetric tracker: torchrl's ClipPPOLoss and GAE, wired, plus the adaptive KL
 learning-rate schedule that torchrl does not provide.
 
+The schedule needs the exact KL between the collecting policy and the current one before each
+minibatch step. :class:`TrackingPPOLoss` reads it off the distribution the loss's own forward pass
+builds, instead of a second actor pass over the minibatch (measured: that pass was 25-29 % of the
+update's time with the cpu preset, ``benchmarks/update_profile.py``).
+
 GAE runs before the loss (DESIGN.md): ``ClipPPOLoss.in_keys`` omit the critic's ``("next", key)``
 inputs, so an asymmetric critic reading privileged keys would silently miss them inside the loss.
 """
@@ -40,15 +45,32 @@ class PPOConfig:
     lr_factor: float = 1.5
     min_lr: float = 1e-5
     max_lr: float = 1e-2
-    kl_samples: int = 4096  # samples of each minibatch used to measure the KL
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+class TrackingPPOLoss(ClipPPOLoss):
+    """``ClipPPOLoss`` that also returns ``"kl"``: the exact KL(collecting ‖ current) of the
+    diagonal Gaussian policy on the minibatch, from the distribution its forward pass built
+    (detached; ``loc``/``scale`` of the collecting policy are read from the minibatch)."""
+
+    def _log_weight(self, tensordict: TensorDictBase, adv_shape: torch.Size):
+        old_loc, old_scale = tensordict.get("loc"), tensordict.get("scale")  # before the actor overwrites them
+        log_weight, dist, kl_approx, log_is_weight = super()._log_weight(tensordict, adv_shape=adv_shape)
+        self._last_kl = gaussian_kl(old_loc, old_scale, dist.mean.detach(), dist.stddev.detach())
+        return log_weight, dist, kl_approx, log_is_weight
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = super().forward(tensordict)
+        out.set("kl", self._last_kl)
+        del self._last_kl
+        return out
+
+
 def make_ppo_loss(actor: nn.Module, critic: nn.Module, cfg: PPOConfig) -> tuple[ClipPPOLoss, GAE]:
-    """ClipPPOLoss (clipped value loss, entropy bonus, advantage normalisation) and its GAE."""
-    loss = ClipPPOLoss(
+    """ClipPPOLoss (clipped value loss, entropy bonus, advantage normalisation, exact KL) and its GAE."""
+    loss = TrackingPPOLoss(
         actor_network=actor,
         critic_network=critic,
         clip_epsilon=cfg.clip_epsilon,
@@ -83,8 +105,9 @@ class AdaptiveKLSchedule:
         self.cfg = cfg
         self.lr = cfg.lr
 
-    def step(self, kl: float) -> float:
+    def step(self, kl: float | torch.Tensor) -> float:
         c = self.cfg
+        kl = float(kl)
         if kl > 2.0 * c.target_kl:
             self.lr = max(c.min_lr, self.lr / c.lr_factor)
         elif 0.0 < kl < 0.5 * c.target_kl:

@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 
 from rgmt.envs.tracking_env import REWARD_TERMS, make_library
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
-from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, make_ppo_loss, measure_kl
+from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, make_ppo_loss
 from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig
 from rgmt.training.environment import make_env
@@ -131,31 +131,32 @@ class Trainer:
             self.gae(batch)
         flat = batch.reshape(-1)
         mb_size = max(1, flat.numel() // ppo.minibatches)
-        sums: dict[str, float] = {}
+        sums: dict[str, torch.Tensor] = {}
         count = 0
+        zero = torch.zeros((), device=flat.device)
         for _ in range(ppo.epochs):
             perm = torch.randperm(flat.numel(), device=flat.device)
             for j in range(ppo.minibatches):
                 mb = flat[perm[j * mb_size : (j + 1) * mb_size]]
-                kl = measure_kl(self.actor, mb, ppo.kl_samples)
-                if ppo.adaptive_lr:
-                    self.lr_schedule.step(kl)
                 out = self.loss(mb)
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros((), device=flat.device))
+                kl = out["kl"]  # collecting vs current policy, before this minibatch's step
+                if ppo.adaptive_lr:
+                    self.lr_schedule.step(kl)  # sets the lr of the step below
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", zero)
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 grad_norm = torch.nn.utils.clip_grad_norm_(self.params, ppo.max_grad_norm)
                 self.optimizer.step()
                 stats = {
                     "loss/objective": out["loss_objective"], "loss/critic": out["loss_critic"],
-                    "loss/entropy": out.get("loss_entropy", torch.zeros(())), "policy/entropy": out.get("entropy", torch.zeros(())),
-                    "ppo/clip_fraction": out.get("clip_fraction", torch.zeros(())), "ppo/grad_norm": grad_norm, "ppo/kl": kl,
+                    "loss/entropy": out.get("loss_entropy", zero), "policy/entropy": out.get("entropy", zero),
+                    "ppo/clip_fraction": out.get("clip_fraction", zero), "ppo/grad_norm": grad_norm, "ppo/kl": kl,
                 }
-                for k, v in stats.items():
-                    sums[k] = sums.get(k, 0.0) + float(v.detach() if torch.is_tensor(v) else v)
+                for k, v in stats.items():  # summed as tensors: no host sync per minibatch for the logs
+                    sums[k] = sums.get(k, zero) + v.detach()
                 count += 1
         update_normalizers(self.actor, self.critic, tensordict=flat)
-        out = {k: v / count for k, v in sums.items()}
+        out = {k: float(v) / count for k, v in sums.items()}
         out["ppo/lr"] = self.lr_schedule.lr
         return out
 
