@@ -145,15 +145,29 @@ def expand_motion_paths(paths: str | Path | list[str | Path] | tuple) -> list[Pa
 
 
 def read_raw_motions(paths, source_fps: float | None = None, progress: bool = False) -> list[RawMotion]:
+    """Every motion in ``paths``: files, folders, or files with a frame range ``a.csv[START:END]``
+    (:mod:`rgmt.motion.selection`)."""
     from rgmt.motion.formats import read_motion_file
+    from rgmt.motion.selection import parse_motion_spec, slice_motion
 
-    files = expand_motion_paths(paths)
-    it = files
-    if progress and len(files) > 1:
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    jobs: list[tuple[Path, slice | None]] = []
+    for spec in map(parse_motion_spec, paths):
+        files = expand_motion_paths(spec.path)
+        if spec.frames is not None and (len(files) != 1 or spec.path.is_dir()):
+            raise ValueError(f"{spec}: a frame range needs one motion file, {spec.path} is a folder")
+        jobs += [(f, spec.frames) for f in files]
+    it = jobs
+    if progress and len(jobs) > 1:
         from tqdm.auto import tqdm
 
-        it = tqdm(files, desc="reading motions", unit="file")
-    return list(itertools.chain.from_iterable(read_motion_file(f, fps=source_fps) for f in it))
+        it = tqdm(jobs, desc="reading motions", unit="file")
+    out: list[RawMotion] = []
+    for f, frames in it:
+        raws = read_motion_file(f, fps=source_fps)
+        out += raws if frames is None else [slice_motion(r, frames) for r in raws]
+    return out
 
 
 def load_motions(
