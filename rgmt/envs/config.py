@@ -104,9 +104,31 @@ class DomainRandomizationConfig:
 
 
 @dataclass
+class WarpSimConfig:
+    """The MuJoCo Warp backend (``sim="warp"``, :mod:`rgmt.envs.sim.warp`): buffers and recovery starts."""
+
+    # Contact / constraint buffers per world. A fallen G1 made at most 23 contacts and 77 constraint
+    # rows in C MuJoCo (64 worlds x 60 steps of random recovery starts); 4 rows per pyramidal
+    # contact + 29 joint limits fit 72 contacts in 320 rows. An overflow is reported, never silent.
+    nconmax: int = 64
+    njmax: int = 320
+    graph: bool = True  # replay each control step's physics as one graph (CUDA graph; Warp's CPU graph on cpu)
+    overflow_check_interval: int = 50  # control steps between host reads of the overflow flags (CUDA)
+    # "bank": recovery starts drawn from a side batch of settled fallen poses, refilled with the
+    # env's requests (no full-batch steps per reset); "exact": settle the requested poses themselves
+    recovery: str = "bank"
+    # side-batch worlds; 0 = num_envs / 8 within [8, 512]. A slot settles in settle_steps / decimation
+    # control steps, so the bank serves size * decimation / settle_steps starts per step (34 at 512)
+    recovery_bank_size: int = 0
+
+
+@dataclass
 class G1TrackingEnvConfig:
     decimation: int = g1.DECIMATION  # physics steps per control step (never "frame_skip")
-    sim: str = "mujoco"  # simulator backend (rgmt.envs.sim.SIM_BACKENDS)
+    # simulator backend (rgmt.envs.sim.SIM_BACKENDS): "mujoco" steps all worlds in MuJoCo's C thread
+    # pool (mujoco.batch); "mujoco_threads" is the reference (mj_step per world from Python threads)
+    sim: str = "mujoco"
+    warp: WarpSimConfig = field(default_factory=WarpSimConfig)  # options of sim="warp"
     num_threads: int = 0  # simulator threads; 0 = all cores
     # torch intra-op threads inside step/reset on CPU (0 = leave torch's setting). The env's tensors
     # are small; on 2 loaded cores, OpenMP sync made a 256-row gather 15 ms instead of 0.02 ms.

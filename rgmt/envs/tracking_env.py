@@ -101,7 +101,7 @@ class G1TrackingEnv(EnvBase):
         self.sim: SimBackend = make_sim_backend(
             cfg.sim, self.model, n, decimation=self.decimation, device=dev,
             num_threads=cfg.num_threads or None, max_joint_velocity=cfg.max_joint_velocity,
-            per_env_models=dr.enabled,
+            per_env_models=dr.enabled, options=asdict(cfg.warp) if cfg.sim == "warp" else None,
         )
         self.randomizer = DomainRandomizer(dr, self.sim, self.step_dt, dev) if dr.enabled else None
         if self.randomizer is not None:
@@ -272,8 +272,8 @@ class G1TrackingEnv(EnvBase):
         rec = torch.zeros(k, dtype=torch.bool, device=self.device)
         if fr.enabled and fr.probability > 0:
             rec = torch.rand(k, device=self.device, generator=self._rng) < fr.probability
-        if rec.any():
-            m = int(rec.sum())
+        m = int(rec.sum()) if fr.enabled and fr.probability > 0 else 0  # the reset's one host read
+        if m:
             tilt = self._uniform((m, 2), fr.max_tilt)
             yaw = quat_yaw(root_ref_quat[rec]) + self._uniform((m,), math.pi)
             quat[rec] = quat_from_euler_xyz(tilt[:, 0], tilt[:, 1], yaw)
@@ -285,7 +285,7 @@ class G1TrackingEnv(EnvBase):
         qpos = torch.cat([pos, quat, joints], dim=-1)
         qvel = torch.cat([lin_vel, quat_apply_inverse(quat, ang_vel_w), joint_vel], dim=-1)
         self.sim.set_state(ids, qpos, qvel, reset=True)
-        if rec.any():
+        if m:
             # lift each random pose so that its lowest body is `clearance` above the floor (no
             # start inside it), then drop it and let it settle, all in one simulator pass
             self.sim.settle(ids[rec], joints[rec], fr.settle_steps, clearance=clearance)
@@ -349,7 +349,8 @@ class G1TrackingEnv(EnvBase):
         reward = torch.where(unstable, torch.zeros_like(reward), reward)
 
         done = terminated | truncated
-        if done.any():
+        # (uniform starts keep no statistics: skip the host read of done.any())
+        if isinstance(self.sampler, AdaptiveStartSampler) and done.any():
             self.sampler.update(self.start_clip[done], self.start_frame[done], terminated[done])
         self.last_action = action
         info = {k: v for k, v in terms.items()}
@@ -369,8 +370,13 @@ class G1TrackingEnv(EnvBase):
 
     def _external_forces(self) -> Tensor | None:
         """Upward assist force on the torso of recovering envs (scaled by the curriculum)."""
+        fr = self.config.fall_recovery
+        if not fr.enabled or fr.probability <= 0 or fr.assist_force_max <= 0 or self.assist_scale <= 0:
+            return None
         force = self.assist_magnitude * self.assist_scale * self.recovering
-        if not bool((force > 0).any()):
+        # on CPU, skipping an all-zero wrench is cheaper than passing it; on a GPU the check would be
+        # a host read every step, and a zero wrench costs nothing there
+        if self.device.type == "cpu" and not bool((force > 0).any()):
             return None
         xfrc = torch.zeros(self.num_envs, self.model.nbody, 6, device=self.device)
         xfrc[:, self._assist_body, 2] = force

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -94,3 +95,51 @@ class SimBackend(Protocol):
     def world_data(self, index: int) -> mujoco.MjData: ...
 
     def close(self) -> None: ...
+
+
+def state_from_mujoco(qpos, qvel, xpos, xquat, cvel, root_com, cfrc_ext, device, rows=None) -> SimState:
+    """A :class:`SimState` from MuJoCo's own per-world arrays (numpy, worlds first), rows ``rows``.
+
+    Shared by the CPU backends so that equal MuJoCo numbers give equal states. ``cvel`` is the
+    spatial velocity at the tree root's subtree COM (``root_com`` [N, 3]); it is shifted to each
+    body origin here. ``contact_force`` is the norm of the force part of ``cfrc_ext``.
+    """
+    sel = slice(None) if rows is None else rows
+    t = lambda a: torch.from_numpy(np.asarray(a[sel], dtype=np.float32)).to(device)  # noqa: E731
+    xp = t(xpos)[:, 1:]
+    cv = t(cvel)[:, 1:]
+    ang = cv[..., :3]
+    lin = cv[..., 3:] + torch.linalg.cross(ang, xp - t(root_com).unsqueeze(1))
+    return SimState(
+        qpos=t(qpos),
+        qvel=t(qvel),
+        body_pos_w=xp,
+        body_quat_w=t(xquat)[:, 1:],
+        body_lin_vel_w=lin,
+        body_ang_vel_w=ang,
+        contact_force=t(cfrc_ext)[:, 1:, 3:].norm(dim=-1),
+    )
+
+
+class HostStateCache:
+    """``state`` / ``state_rows`` for CPU backends: host buffers are converted to torch once per
+    change of the worlds (every call that changes them sets ``self._state = None``)."""
+
+    _state: SimState | None = None
+
+    def _convert_state(self, rows: np.ndarray | None = None) -> SimState:
+        raise NotImplementedError
+
+    @property
+    def state(self) -> SimState:
+        """Batched state, converted once per change of the worlds (cached until the next change)."""
+        if self._state is None:
+            self._state = self._convert_state()
+        return self._state
+
+    def state_rows(self, env_ids: Tensor) -> SimState:
+        """The state of rows ``env_ids`` only (cheaper than ``state`` right after a few resets)."""
+        if self._state is not None:
+            return self._state.rows(env_ids)
+        return self._convert_state(env_ids.detach().cpu().numpy())
+

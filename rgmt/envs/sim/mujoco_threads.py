@@ -1,9 +1,10 @@
-"""The CPU backend that steps each world's ``mj_step`` from a persistent Python thread pool.
+"""The reference CPU backend (``sim="mujoco_threads"``): ``mj_step`` per world from a Python thread pool.
 
 One ``MjData`` per world; each thread owns a contiguous chunk of worlds. ``mj_step`` releases the
-GIL, but the Python work between calls does not, so it does not scale with cores; it stays as the
-reference implementation of :class:`~rgmt.envs.sim.base.SimBackend` (the plainest mapping of the
-interface onto MuJoCo's C API).
+GIL, but the Python work between calls does not, so it does not scale with cores, and the
+default ``"mujoco"`` backend (:mod:`rgmt.envs.sim.mujoco_batch`) replaced it. It stays as the
+reference that backend is tested against (``tests/test_sim_batch.py``): the plainest mapping of
+:class:`~rgmt.envs.sim.base.SimBackend` onto MuJoCo's C API, one live ``MjData`` per world.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rgmt.envs.sim.base import CLOCK_EPOCH as _CLOCK_EPOCH, ModelRandomization, SimState
+from rgmt.envs.sim.base import CLOCK_EPOCH as _CLOCK_EPOCH, HostStateCache, ModelRandomization, SimState, state_from_mujoco
 
 
-class MujocoCpuBackend:
+class MujocoCpuBackend(HostStateCache):
     """CPU MuJoCo, multi-threaded over worlds. See the module docstring for the interface."""
 
     def __init__(
@@ -56,7 +57,8 @@ class MujocoCpuBackend:
         self._bad = np.zeros(n, dtype=bool)
         self._ctrl = np.zeros((n, model.nu))
         self._xfrc = np.zeros((n, nb, 6))
-        self._use_xfrc = False
+        self._use_xfrc = False  # write xfrc rows in this step
+        self._xfrc_set = False  # the last step applied a wrench
         self._state: SimState | None = None
         threads = num_threads or min(os.cpu_count() or 1, n)
         self.num_threads = max(1, min(int(threads), n))
@@ -129,9 +131,13 @@ class MujocoCpuBackend:
     # ------------------------------------------------------------------ interface
     def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor:
         self._ctrl[:] = ctrl.detach().to("cpu", torch.float64).numpy()
-        self._use_xfrc = xfrc is not None
+        # no wrench (None) is a zero wrench: a world's MjData keeps the last one, so clear it once
+        self._use_xfrc = xfrc is not None or self._xfrc_set
+        self._xfrc_set = xfrc is not None
         if xfrc is not None:
             self._xfrc[:] = xfrc.detach().to("cpu", torch.float64).numpy()
+        elif self._use_xfrc:
+            self._xfrc[:] = 0.0
         self._map(self._step_chunk, self._chunks)
         bad = self._bad | ~np.isfinite(self._qpos).all(1) | ~np.isfinite(self._qvel).all(1)
         bad |= np.abs(np.nan_to_num(self._qvel, nan=0.0)).max(1) > self.max_joint_velocity
@@ -175,38 +181,9 @@ class MujocoCpuBackend:
         parts = np.array_split(np.arange(len(ids)), min(self.num_threads, len(ids)))
         self._map(self._settle_chunk, [(ids[p], c[p], int(num_steps), None if h is None else h[p]) for p in parts if len(p)])
 
-    @property
-    def state(self) -> SimState:
-        """Batched state, converted once per change of the worlds (cached until the next change)."""
-        if self._state is None:
-            self._state = self._convert_state()
-        return self._state
-
-    def state_rows(self, env_ids: Tensor) -> SimState:
-        """The state of rows ``env_ids`` only (cheaper than ``state`` right after a few resets)."""
-        if self._state is not None:
-            return self._state.rows(env_ids)
-        return self._convert_state(env_ids.detach().cpu().numpy())
-
     def _convert_state(self, rows: np.ndarray | None = None) -> SimState:
-        dev, f32 = self.device, torch.float32
-        sel = slice(None) if rows is None else rows
-        t = lambda a: torch.from_numpy(a[sel]).to(dev, f32)  # noqa: E731
-        xpos = t(self._xpos)[:, 1:]
-        cvel = t(self._cvel)[:, 1:]
-        ang = cvel[..., :3]
-        # cvel is the spatial velocity at the tree root's subtree COM; shift it to each body origin.
-        lin = cvel[..., 3:] + torch.linalg.cross(ang, xpos - t(self._root_com).unsqueeze(1))
-        force = t(self._cfrc)[:, 1:, 3:].norm(dim=-1)
-        return SimState(
-            qpos=t(self._qpos),
-            qvel=t(self._qvel),
-            body_pos_w=xpos,
-            body_quat_w=t(self._xquat)[:, 1:],
-            body_lin_vel_w=lin,
-            body_ang_vel_w=ang,
-            contact_force=force,
-        )
+        return state_from_mujoco(self._qpos, self._qvel, self._xpos, self._xquat, self._cvel, self._root_com,
+                                 self._cfrc, self.device, rows)
 
     def randomize_model(self, params: ModelRandomization) -> None:
         """Write per-world parameters into the per-world model copies (startup only)."""
