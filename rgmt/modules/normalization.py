@@ -63,8 +63,12 @@ class RunningNorm(nn.Module):
         return y
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> None:
-        """Merge the statistics of the samples in ``x [..., *shape]`` (rows with ``mask`` False skipped)."""
+    def update(self, x: torch.Tensor, mask: torch.Tensor | None = None, reduce=None) -> None:
+        """Merge the statistics of the samples in ``x [..., *shape]`` (rows with ``mask`` False skipped).
+
+        ``reduce(count, mean, var) -> (count, mean, var)`` first combines this batch's statistics with
+        other processes' (data-parallel training: ``rgmt.training.distributed.Dist.sum_moments``), so
+        every process merges the same global batch; it is called even when this batch is empty."""
         if self.until is not None and self.count.item() >= self.until:
             return
         nd = len(self.shape)
@@ -75,10 +79,15 @@ class RunningNorm(nn.Module):
             x = x[mask.to(torch.bool).expand(x.shape[: x.dim() - nd])]
         x = x.reshape((-1,) + tuple(self.shape))
         n = x.shape[0]
-        if n == 0:
+        if n == 0 and reduce is None:
             return
-        b_mean = x.mean(0)
-        b_var = x.var(0, unbiased=False)
+        b_mean = x.mean(0) if n else x.new_zeros(self.shape)
+        b_var = x.var(0, unbiased=False) if n else x.new_zeros(self.shape)
+        if reduce is not None:
+            n_all, b_mean, b_var = reduce(torch.tensor(float(n), dtype=torch.float64, device=x.device), b_mean, b_var)
+            n = float(n_all)
+            if n == 0:
+                return
         count = self.count.to(torch.float64)
         total = count + n
         mean = self.mean.to(torch.float64)
@@ -90,7 +99,7 @@ class RunningNorm(nn.Module):
         self.count.fill_(total.item())
 
     @torch.no_grad()
-    def update_from(self, tensordict) -> bool:
+    def update_from(self, tensordict, reduce=None) -> bool:
         """Update from the ``update_keys`` entries of ``tensordict`` that are present; True if any was."""
         mask = None
         if self.mask_key is not None and self.mask_key in tensordict.keys(include_nested=True):
@@ -101,7 +110,7 @@ class RunningNorm(nn.Module):
                 value = tensordict.get(key)
                 # A mask [..., T] applies to samples [..., T, *shape] only if its shape matches.
                 use_mask = mask is not None and tuple(mask.shape) == tuple(value.shape[: value.dim() - len(self.shape)])
-                self.update(value, mask if use_mask else None)
+                self.update(value, mask if use_mask else None, reduce=reduce)
                 updated = True
         return updated
 
@@ -110,11 +119,11 @@ class RunningNorm(nn.Module):
 
 
 @torch.no_grad()
-def update_normalizers(*modules: nn.Module, tensordict) -> int:
+def update_normalizers(*modules: nn.Module, tensordict, reduce=None) -> int:
     """Update every ``RunningNorm`` (with ``update_keys``) found in ``modules`` from ``tensordict``.
 
     Returns how many normalisers were updated. Each normaliser is updated at most once per call,
-    even if it is reachable from several of the given modules.
+    even if it is reachable from several of the given modules. ``reduce``: see ``RunningNorm.update``.
     """
     seen: set[int] = set()
     n = 0
@@ -122,5 +131,5 @@ def update_normalizers(*modules: nn.Module, tensordict) -> int:
         for sub in module.modules():
             if isinstance(sub, RunningNorm) and id(sub) not in seen and sub.update_keys:
                 seen.add(id(sub))
-                n += int(sub.update_from(tensordict))
+                n += int(sub.update_from(tensordict, reduce=reduce))
     return n

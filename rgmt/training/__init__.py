@@ -9,4 +9,5 @@ __all__ = ["TrainConfig", "RunConfig", "ArchitectureConfig", "PRESETS", "parse_c
 def run_recipe(defaults: TrainConfig, argv=None, description: str = "") -> dict:
     """What every recipe does: parse presets and flags over its defaults, train, summarise."""
     cfg, ns = parse_config(argv, defaults, description)
-    return Trainer(cfg, resume=ns.resume).train()
+    # with --resume the run keeps its saved config; --run-dir then names a new folder for it
+    return Trainer(cfg, resume=ns.resume, run_dir=ns.run_dir if ns.resume else None).train()

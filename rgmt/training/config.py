@@ -30,9 +30,10 @@ class RunConfig:
     name: str = "train"
     run_dir: str = ""  # "" = runs/<name>-<timestamp>
     motions: tuple[str, ...] = ()  # files/folders/.pt library; () = the bundled clips
-    device: str = "cpu"
-    seed: int = 0
-    num_envs: int = 128
+    device: str = "cpu"  # the learner's (policy, GAE, PPO); under torchrun "cuda" = cuda:<LOCAL_RANK>
+    env_device: str = ""  # the simulator's, env's and transforms' ("" = device); cpu + device cuda = CPU sim, GPU learner
+    seed: int = 0  # under torchrun each rank uses seed + rank
+    num_envs: int = 128  # per process (per rank under torchrun)
     iterations: int = 300
     checkpoint_every: int = 50
     logger: str = "wandb"  # wandb | csv | none
@@ -44,6 +45,7 @@ class RunConfig:
     eval_segment_s: float = 10.0  # long clips are evaluated in segments of at most this length
     eval_max_segments_per_clip: int = 0  # 0 = every segment (whole clips)
     torch_threads: int = 0  # 0 = torch's default
+    dist_timeout_s: float = 600.0  # under torchrun: a collective waiting longer than this ends the job
 
 
 @dataclass
@@ -59,7 +61,8 @@ class TrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
     arch: ArchitectureConfig = field(default_factory=ArchitectureConfig)
     env: G1TrackingEnvConfig = field(default_factory=G1TrackingEnvConfig)
-    transforms: TransformsConfig = field(default_factory=TransformsConfig)
+    # root-only layout: actor-only transform outputs stored once per collected step (rgmt.transforms.factory)
+    transforms: TransformsConfig = field(default_factory=lambda: TransformsConfig(root_only=True))
     model: ModelConfig = field(default_factory=ModelConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
@@ -124,6 +127,7 @@ def preset_paper(cfg: TrainConfig) -> None:
     cfg.run.iterations = 30000
     cfg.run.checkpoint_every = 500
     cfg.run.device = "cuda"
+    cfg.env.sim = "warp"  # physics on the GPU too (MuJoCo Warp; rgmt[gpu])
     cfg.env.domain_randomization.enabled = True
 
 
@@ -232,6 +236,7 @@ def build_parser(description: str, defaults: TrainConfig) -> argparse.ArgumentPa
                    help="motion files or folders (any supported format) or a saved library .pt; default: bundled clips")
     p.add_argument("--run-dir", default=None, help="run folder (default runs/<recipe>-<timestamp>; checkpoints in DIR/checkpoints/)")
     p.add_argument("--device", default=None, help="cpu or cuda (same as --run.device)")
+    p.add_argument("--env-device", default=None, help="the simulator and env's device, e.g. cpu with --device cuda (same as --run.env_device)")
     p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue the run saved in this checkpoint")
     add_config_arguments(p, defaults)
     return p
@@ -251,6 +256,8 @@ def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str
         cfg.run.run_dir = ns.run_dir
     if ns.device is not None:
         cfg.run.device = ns.device
+    if ns.env_device is not None:
+        cfg.run.env_device = ns.env_device
     return cfg, ns
 
 

@@ -9,6 +9,11 @@ Exact resume: a checkpoint is written at an iteration boundary and every episode
 right after it from seeds derived from (run seed, iteration). A resumed run restores weights,
 optimiser, schedules and RNG states and restarts episodes the same way, so its next iteration is
 the uninterrupted run's next iteration.
+
+Under torchrun every rank runs this same trainer on its own envs (seed + rank) and the
+collectives of :mod:`rgmt.training.distributed` keep one learner state; rank 0 alone logs,
+writes the run folder and checkpoints (with every rank's RNG and sampler state) and evaluates.
+SIGTERM and Ctrl-C stop the run at the end of the current iteration with a checkpoint.
 """
 
 from __future__ import annotations
@@ -28,8 +33,11 @@ from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
 from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, make_ppo_loss
 from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig
+from rgmt.training.distributed import StopRequest
+from rgmt.training.distributed import setup as setup_distributed
 from rgmt.training.environment import make_env
 from rgmt.training.logging import History, make_logger, plot_learning_curves
+from rgmt.training.placement import CrossDevicePolicy, resolve_placement, to_learner
 from rgmt.transforms import seed_transforms
 
 
@@ -38,27 +46,33 @@ def default_run_dir(name: str) -> Path:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False):
+    def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False, run_dir: str | Path | None = None):
         ckpt = load_checkpoint(resume) if resume else None
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config
+        if run_dir:
+            cfg.run.run_dir = str(run_dir)  # e.g. resume into another folder
         self.cfg = cfg
-        self.quiet = quiet
         run = cfg.run
         if run.torch_threads > 0:
             torch.set_num_threads(run.torch_threads)
-        torch.manual_seed(run.seed)
-        self.device = torch.device(run.device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise RuntimeError("--device cuda was requested but torch sees no CUDA device")
-        self.run_dir = Path(run.run_dir) if run.run_dir else default_run_dir(run.name)
+        self.dist = setup_distributed(run.device.split(":")[0], run.dist_timeout_s)
+        self.quiet = quiet or not self.dist.is_main
+        if ckpt is not None and int(ckpt.get("world_size", 1)) != self.dist.world_size:
+            raise ValueError(f"{resume}: the run was saved by {ckpt.get('world_size', 1)} process(es) and resumes with "
+                             f"{self.dist.world_size}; resume with the same torchrun --nproc_per_node x --nnodes")
+        torch.manual_seed(run.seed + self.dist.rank)
+        self.placement = resolve_placement(run.device, run.env_device, self.dist.local_rank, self.dist.world_size)
+        self.device, self.env_device = self.placement.learner, self.placement.env
+        self.run_dir = Path(self.dist.broadcast(run.run_dir or str(default_run_dir(run.name))))
         run.run_dir = str(self.run_dir)
-        (self.run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "config.json").write_text(cfg.to_json())
+        if self.dist.is_main:
+            (self.run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "config.json").write_text(json.dumps({**cfg.to_dict(), "world_size": self.dist.world_size}, indent=2))
 
         # --- data, env, model, objective
-        self.library = make_library(list(run.motions) or None, self.device)
-        self.env = make_env(self.library, run.num_envs, cfg.env, cfg.transforms, device=str(self.device), seed=run.seed)
+        self.library = make_library(list(run.motions) or None, self.env_device)
+        self.env = make_env(self.library, run.num_envs, cfg.env, cfg.transforms, device=str(self.env_device), seed=run.seed + self.dist.rank)
         self.actor, self.critic = make_actor_critic(
             self.env.observation_spec, self.env.action_spec,
             history_encoder=cfg.arch.history_encoder, command_encoder=cfg.arch.command_encoder, config=cfg.model,
@@ -71,23 +85,34 @@ class Trainer:
         self.lr_schedule = AdaptiveKLSchedule(self.optimizer, cfg.ppo)
         self.curriculum = AssistForceCurriculum(cfg.curriculum)
         self.frames_per_batch = run.num_envs * cfg.ppo.steps_per_env
-        self.collector = Collector(self.env, self.actor, frames_per_batch=self.frames_per_batch, total_frames=-1,
-                                   device=self.device, auto_register_policy_transforms=False)
+        devices = (dict(env_device=self.env_device, storing_device=self.env_device) if self.placement.split
+                   else dict(device=self.device))  # split: CrossDevicePolicy moves the policy's keys, to_learner the batch
+        self.collector = Collector(self.env, self.policy_on_env_device(), frames_per_batch=self.frames_per_batch, total_frames=-1,
+                                   auto_register_policy_transforms=False, **devices)
         self.history = History()
         self.iteration = 0
-        self.logger = make_logger(run.logger, self.run_dir, self.run_dir.name, run.wandb_project, run.wandb_mode)
+        self.logger = make_logger(run.logger, self.run_dir, self.run_dir.name, run.wandb_project, run.wandb_mode) if self.dist.is_main else None
         if ckpt is not None:
             self._load_state(ckpt)
-            set_rng_state(ckpt["rng"])  # after construction, which consumed random numbers
+            set_rng_state(self._own_state(ckpt)["rng"])  # after construction, which consumed random numbers
             self._restart_episodes(self.iteration)
+        self.dist.broadcast_modules(self.actor, self.critic)  # one learner state on every rank
 
     # ------------------------------------------------------------------ state
     @property
     def base_env(self):
         return self.env.base_env
 
+    def policy_on_env_device(self):
+        """The actor as the env calls it: itself, or behind one copy each way when the learner sits elsewhere."""
+        return CrossDevicePolicy(self.actor, self.device) if self.placement.split else self.actor
+
+    def _own_state(self, ckpt: dict) -> dict:
+        """This rank's RNG and sampler state in a checkpoint (rank 0's at the top level)."""
+        return ckpt["ranks"][self.dist.rank] if "ranks" in ckpt else ckpt
+
     def _restart_episodes(self, iteration: int) -> None:
-        seed = self.cfg.run.seed * 1_000_003 + iteration
+        seed = (self.cfg.run.seed + self.dist.rank) * 1_000_003 + iteration
         self.base_env.set_seed(seed)
         seed_transforms(self.env.transform, seed)
         self.collector.reset()
@@ -105,6 +130,7 @@ class Trainer:
             "history": self.history.state_dict(),
             "rng": rng_state(),
             "parameter_counts": parameter_counts(self.actor, self.critic),
+            "world_size": self.dist.world_size,
         }
 
     def _load_state(self, ckpt: dict) -> None:
@@ -114,13 +140,20 @@ class Trainer:
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.lr_schedule.load_state_dict(ckpt["lr_schedule"])
         self.curriculum.load_state_dict(ckpt["curriculum"])
-        self.base_env.sampler.load_state_dict(ckpt["sampler"])
+        self.base_env.sampler.load_state_dict(self._own_state(ckpt)["sampler"])
         self.history.load_state_dict(ckpt["history"])
 
     def save(self, name: str | None = None) -> Path:
+        """Every rank calls it (it gathers each rank's RNG and sampler state); rank 0 writes."""
         path = self.run_dir / "checkpoints" / (name or f"iter_{self.iteration:06d}.pt")
-        save_checkpoint(path, self.state_dict())
-        save_checkpoint(self.run_dir / "checkpoints" / "last.pt", self.state_dict())
+        ranks = self.dist.all_gather({"rng": rng_state(), "sampler": self.base_env.sampler.state_dict()})
+        if not self.dist.is_main:
+            return path
+        state = self.state_dict()
+        if self.dist.enabled:
+            state["ranks"] = ranks
+        save_checkpoint(path, state)
+        save_checkpoint(self.run_dir / "checkpoints" / "last.pt", state)
         return path
 
     # ------------------------------------------------------------------ one iteration
@@ -139,12 +172,13 @@ class Trainer:
             for j in range(ppo.minibatches):
                 mb = flat[perm[j * mb_size : (j + 1) * mb_size]]
                 out = self.loss(mb)
-                kl = out["kl"]  # collecting vs current policy, before this minibatch's step
+                kl = self.dist.mean(out["kl"])  # collecting vs current policy, before this minibatch's step (mean over ranks)
                 if ppo.adaptive_lr:
                     self.lr_schedule.step(kl)  # sets the lr of the step below
                 total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", zero)
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
+                self.dist.average_gradients(self.params)
                 grad_norm = torch.nn.utils.clip_grad_norm_(self.params, ppo.max_grad_norm)
                 self.optimizer.step()
                 stats = {
@@ -155,7 +189,7 @@ class Trainer:
                 for k, v in stats.items():  # summed as tensors: no host sync per minibatch for the logs
                     sums[k] = sums.get(k, zero) + v.detach()
                 count += 1
-        update_normalizers(self.actor, self.critic, tensordict=flat)
+        update_normalizers(self.actor, self.critic, tensordict=flat, reduce=self.dist.sum_moments if self.dist.enabled else None)
         out = {k: float(v) / count for k, v in sums.items()}
         out["ppo/lr"] = self.lr_schedule.lr
         return out
@@ -186,16 +220,18 @@ class Trainer:
         cfg = self.cfg
         total = cfg.run.iterations
         counts = parameter_counts(self.actor, self.critic)
+        ranks = f" per rank × {self.dist.world_size} ranks" if self.dist.enabled else ""
         self._print(f"rgmt training → {self.run_dir}\n  {self.library}\n  {self.cfg.run.num_envs} envs × {cfg.ppo.steps_per_env} steps"
-                    f" per iteration, {total} iterations, device {self.device}\n  parameters: {counts}")
+                    f" per iteration{ranks}, {total} iterations, learner {self.device}, env {self.env_device}\n  parameters: {counts}")
         bar = tqdm(total=total, initial=self.iteration, desc="train", unit="it", disable=not cfg.run.progress or self.quiet)
         collector_iter = iter(self.collector)
         interrupted = False
+        stop = StopRequest(multi_rank=self.dist.enabled).__enter__()
         try:
             while self.iteration < total:
                 scalars = self.curriculum.update(self.iteration / max(1, total), self.base_env)
                 t0 = time.perf_counter()
-                batch = next(collector_iter)
+                batch = to_learner(next(collector_iter), self.placement)
                 t1 = time.perf_counter()
                 scalars.update(self.rollout_stats(batch))
                 scalars.update(self.update(batch))
@@ -204,23 +240,39 @@ class Trainer:
                 scalars["perf/iteration_s"] = t2 - t0
                 scalars["perf/learn_s"] = t2 - t1
                 self.iteration += 1
+                scalars = self.dist.mean_scalars(scalars, sum_keys=("perf/env_steps_per_s",))
                 self._log(scalars)
                 bar.update(1)
                 bar.set_postfix(reward=f"{scalars['train/reward']:.4f}", ep_len=f"{self.history.last('train/episode_length'):.0f}",
                                 sps=f"{scalars['perf/env_steps_per_s']:.0f}")
+                if self.dist.any(stop.requested):  # every rank stops at the same iteration boundary
+                    interrupted = True
+                    self._print(f"\n{stop.signal_name}: stopping after iteration {self.iteration}, writing a final checkpoint")
+                    break
                 if self.iteration % cfg.run.checkpoint_every == 0 and self.iteration < total:
                     self.save()
                     self._restart_episodes(self.iteration)
         except KeyboardInterrupt:
             interrupted = True
             self._print("\ninterrupted: writing a final checkpoint")
+        except BaseException:
+            stop.__exit__(None, None, None)  # a failed run leaves the signal handlers as they were
+            raise
         finally:
             bar.close()
-        path = self.save()
+        try:
+            path = self.save()
+        finally:
+            stop.__exit__(None, None, None)
+        self.dist.barrier()
+        self.dist.close()  # rank 0 evaluates alone; the job ends when it is done
+        summary = {"checkpoint": str(path), "iterations": self.iteration, "interrupted": interrupted, "world_size": self.dist.world_size}
+        if not self.dist.is_main:
+            self.collector.shutdown()
+            return summary
         self.history.save(self.run_dir / "history.json")
         plot = plot_learning_curves(self.history, self.run_dir / "learning_curves.png")
-        summary = {"checkpoint": str(path), "iterations": self.iteration, "interrupted": interrupted,
-                   "learning_curves": str(plot) if plot else None}
+        summary["learning_curves"] = str(plot) if plot else None
         if cfg.run.evaluate and not interrupted:
             summary["evaluation"] = self.final_evaluation()
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -246,9 +298,9 @@ class Trainer:
         ecfg = EvaluationConfig(segment_s=r.eval_segment_s, seeds=tuple(range(max(1, r.eval_seeds))),
                                 max_segments_per_clip=r.eval_max_segments_per_clip or None)
         kw = dict(library=self.library, env_config=self.cfg.env, transforms_config=self.cfg.transforms,
-                  config=ecfg, device=str(self.device))
+                  config=ecfg, device=str(self.env_device))
         self.actor.eval()
-        trained = evaluate(self.actor, **kw)
+        trained = evaluate(self.policy_on_env_device(), **kw)
         zero = evaluate(ZeroResidualPolicy(), **kw)
         self.actor.train()
         text = trained.table(f"trained policy (iteration {self.iteration})") + "\n\n" + zero.table("zero-residual policy (a = 0)")
