@@ -2,9 +2,10 @@
 
 Three stacks on the same env, identical except for how the proprio history is kept:
 
-* ``rgmt``       — :func:`rgmt.transforms.make_paper_transforms` as shipped: ``ProprioHistory``
-  and the other actor-only outputs stored at the root of each collected step only;
-* ``rgmt-next``  — the same transforms in TorchRL's usual layout (``root_only=False``): every
+* ``rgmt``       — :func:`rgmt.transforms.make_paper_transforms` as the trainer builds it
+  (``root_only=True``): ``ProprioHistory`` and the other actor-only outputs stored at the root
+  of each collected step only;
+* ``rgmt-next``  — the same transforms in TorchRL's usual layout (the default, ``root_only=False``): every
   output stored at the root and in ``"next"``;
 * ``catframes``  — the history from ``UnsqueezeTransform`` + ``CatFrames(N=10, dim=-2)`` (its
   temporary key excluded), the rest as ``rgmt-next``.
@@ -55,7 +56,7 @@ def make_base_env(name: str, num_envs: int, device: str):
 
 def make_stack(kind: str, base, history: int = 10, half_length: int = 10) -> Compose:
     if kind == "rgmt":
-        return make_paper_transforms(base, command_noise_level=1.0, seed=0)
+        return make_paper_transforms(base, command_noise_level=1.0, seed=0, config=TransformsConfig(root_only=True))
     if kind == "rgmt-next":
         return make_paper_transforms(base, command_noise_level=1.0, seed=0, config=TransformsConfig(root_only=False))
     if kind == "catframes":

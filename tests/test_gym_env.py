@@ -7,6 +7,7 @@ import warnings
 import gymnasium
 import numpy as np
 import pytest
+import torch
 from gymnasium.utils.env_checker import check_env
 
 import rgmt.envs  # noqa: F401 - registers rgmt/G1Tracking-v0
@@ -130,3 +131,158 @@ def test_render_modes_and_missing_gl(library, monkeypatch):
     with pytest.raises(RuntimeError, match="OpenGL backend.*no display"):
         env.render()
     env.close()
+
+
+# ---------------------------------------------------------------------------------------- vector env
+from gymnasium.vector import AutoresetMode  # noqa: E402
+
+from rgmt.envs import G1TrackingEnv, G1TrackingVectorEnv, TorchVectorEnv  # noqa: E402
+
+
+def check_vector_env(envs, steps: int = 6, seed: int = 0) -> None:
+    """env_checker-style checks for a VectorEnv (gymnasium's check_env is for single envs): spaces
+    contain what reset/step return, info arrays are batched with their masks, seeding repeats."""
+    n = envs.num_envs
+    assert envs.observation_space == gymnasium.vector.utils.batch_space(envs.single_observation_space, n)
+    assert envs.action_space == gymnasium.vector.utils.batch_space(envs.single_action_space, n)
+    assert "autoreset_mode" in envs.metadata
+    envs.action_space.seed(seed)
+    actions = [0.2 * envs.action_space.sample() for _ in range(steps)]
+
+    def run():
+        obs, info = envs.reset(seed=seed)
+        out = [obs]
+        assert obs in envs.observation_space, {k: v.dtype for k, v in obs.items()}
+        for a in actions:
+            obs, reward, terminated, truncated, info = envs.step(a)
+            assert obs in envs.observation_space
+            assert reward.shape == (n,) and np.isfinite(reward).all()
+            assert terminated.shape == truncated.shape == (n,) and terminated.dtype == truncated.dtype == np.bool_
+            for k, v in info.items():
+                if not k.startswith("_") and k not in ("final_obs", "final_info"):
+                    assert v.shape[0] == n and info["_" + k].shape == (n,), k
+            out += [obs, reward]
+        return out
+
+    a, b = run(), run()
+    for x, y in zip(a, b):
+        if isinstance(x, dict):
+            assert all(np.array_equal(x[k], y[k]) for k in x)
+        else:
+            assert np.array_equal(x, y)
+
+
+@pytest.fixture(scope="module")
+def short_library():
+    return MotionLibrary.from_clips([stand_clip(2.0), stand_clip(1.0, name="short")])
+
+
+def quiet_vector(library, n, **kw):
+    return G1TrackingVectorEnv(n, motions=library, config=quiet_config(decimation=10), model=g1.passive_stand_model(), **kw)
+
+
+def test_make_vec_returns_the_batched_vector_env(library):
+    envs = gymnasium.make_vec(ENV_ID, num_envs=3, motions=library)
+    assert isinstance(envs, G1TrackingVectorEnv) and envs.tracking_env.num_envs == 3
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert envs.spec.id == ENV_ID
+    assert gymnasium.spec(ENV_ID).vector_entry_point == "rgmt.envs.gym_vector_env:G1TrackingVectorEnv"
+    check_vector_env(envs)
+    o0, _ = envs.reset(seed=0)
+    o1, _ = envs.reset(seed=1)
+    assert not np.array_equal(o0["proprio"], o1["proprio"])  # the seed sets the start-state noise
+    envs.close()
+    sync = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", motions=library)
+    assert isinstance(sync, gymnasium.vector.SyncVectorEnv)  # gymnasium's generic path stays available
+    sync.close()
+
+
+def test_vector_env_paper_observations_and_errors(library):
+    envs = G1TrackingVectorEnv(2, motions=library, observations="paper", seed=3)
+    check_vector_env(envs, steps=4)
+    space = envs.single_observation_space
+    assert space["proprio_history"].shape == (10, 93) and space["command_window"].shape == (21, 38)
+    assert space["command_window_mask"].dtype == np.bool_
+    obs, _ = envs.reset(seed=0)
+    assert np.array_equal(obs["proprio_history"][:, -1], obs["actor_proprio"])
+    with pytest.raises(ValueError, match="shape"):
+        envs.step(np.zeros((3, 29), dtype=np.float32))
+    with pytest.raises(TypeError, match="one int"):
+        envs.reset(seed=[0, 1])
+    with pytest.raises(KeyError, match="no clip named"):
+        envs.reset(options={"clip": "nope"})
+    envs.close()
+    with pytest.raises(ValueError, match="observations"):
+        G1TrackingVectorEnv(2, motions=library, observations="pixels")
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        G1TrackingVectorEnv(2, motions=library, autoreset_mode=AutoresetMode.NEXT_STEP)
+
+
+def test_vector_env_matches_the_torchrl_env_through_autoresets(short_library):
+    """Step for step the same numbers as the TorchRL env's step_and_maybe_reset, with partial
+    dones: rows started at frames 40, 45, 30 of the 51-frame clip truncate at steps 10, 5, 20."""
+    n = 3
+    envs = quiet_vector(short_library, n)
+    ref = G1TrackingEnv(short_library, num_envs=n, config=quiet_config(decimation=10), model=g1.passive_stand_model())
+    frames = [40, 45, 30]
+    obs, info = envs.reset(seed=5, options={"clip": "short", "frame": frames})
+    ref.set_seed(5, static_seed=True)
+    td = ref.reset(reset_clip=1, reset_frame=torch.tensor(frames))
+    assert info["motion_frame"].tolist() == frames and info["_motion_frame"].all()
+    rng = np.random.default_rng(0)
+    ends = {}
+    for t in range(1, 23):
+        a = (0.05 * rng.standard_normal((n, 29))).astype(np.float32)
+        obs, reward, terminated, truncated, info = envs.step(a)
+        stored, td = ref.step_and_maybe_reset(td.set("action", torch.as_tensor(a)))
+        done = terminated | truncated
+        for k in ("proprio", "command", "privileged"):
+            assert np.array_equal(obs[k], td[k].numpy()), (t, k)
+        np.testing.assert_array_equal(reward, stored["next", "reward"].reshape(-1).numpy())
+        assert not terminated.any()
+        if done.any():
+            assert 0 < done.sum() < n or t == 0  # partial done: the other rows keep running
+            for i in np.flatnonzero(done):
+                ends.setdefault(int(i), t)  # the first end of each row
+            assert info["_final_obs"].tolist() == done.tolist()
+            for i in range(n):
+                if done[i]:
+                    assert np.array_equal(info["final_obs"][i]["proprio"], stored["next", "proprio"][i].numpy())
+                    assert info["final_info"]["motion_frame"][i] == 50 and info["final_info"]["_body_pos"][i]
+                    assert info["motion_frame"][i] != 50  # the new episode's start
+                    assert not info["_body_pos"][i]  # this step's terms belong to the finished episode
+                else:
+                    assert info["final_obs"][i] is None and info["_body_pos"][i]
+        else:
+            assert "final_obs" not in info
+    assert ends == {1: 5, 0: 10, 2: 20}
+    envs.close()
+
+
+def test_vector_env_disabled_autoreset_and_torch_wrapper(short_library):
+    envs = quiet_vector(short_library, 2, autoreset_mode="Disabled")
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.DISABLED
+    obs, _ = envs.reset(seed=0, options={"clip": 1, "frame": [48, 10]})
+    zero = np.zeros((2, 29), dtype=np.float32)
+    for _ in range(2):
+        obs, reward, terminated, truncated, info = envs.step(zero)
+    assert truncated.tolist() == [True, False] and info["motion_frame"].tolist() == [50, 12]
+    with pytest.raises(RuntimeError, match=r"envs \[0\] finished.*reset_mask"):
+        envs.step(zero)
+    obs, info = envs.reset(options={"reset_mask": np.array([True, False]), "clip": 0, "frame": 0})
+    assert info["motion_clip"].tolist() == [0, 1] and info["motion_frame"].tolist() == [0, 12]
+    envs.step(zero)
+    # torch in, torch out, same numbers as the numpy interface
+    a, b = TorchVectorEnv(quiet_vector(short_library, 2)), quiet_vector(short_library, 2)
+    ot, _ = a.reset(seed=1)
+    on, _ = b.reset(seed=1)
+    act = torch.full((2, 29), 0.05)
+    ot, rt, tt, trt, it = a.step(act)
+    on, rn, *_ = b.step(act.numpy())
+    assert isinstance(ot["proprio"], torch.Tensor) and ot["proprio"].device == a.device
+    assert np.array_equal(ot["proprio"].numpy(), on["proprio"]) and np.array_equal(rt.numpy(), rn)
+    assert it["final_obs"]["proprio"].shape == (2, 93) and it["_final_obs"].dtype == torch.bool
+    with pytest.raises(TypeError, match="G1TrackingVectorEnv"):
+        TorchVectorEnv(gymnasium.make_vec(ENV_ID, num_envs=1, vectorization_mode="sync", motions=short_library))
+    for e in (envs, a, b):
+        e.close()

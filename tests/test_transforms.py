@@ -57,10 +57,21 @@ def _head(key):
 
 # ---------------------------------------------------------------------------------------- specs
 def test_check_env_specs_full_stack(base):
+    """The default stack is TorchRL's usual layout: check_env_specs as a TorchRL user runs it."""
     env = TransformedEnv(base, make_paper_transforms(base, command_noise_level=1.0, seed=0))
-    with torchrl_layout(env):
-        check_env_specs(env, seed=0)
-    assert env.transform[1].root_only  # restored after the block
+    assert not any(t.root_only for t in env.transform)
+    check_env_specs(env, seed=0)
+    data = env.rollout(4, break_when_any_done=False)
+    for k in (K.ACTOR_PROPRIO, K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.COMMAND_WINDOW_MASK):
+        assert ("next", k) in data.keys(True) and k in data.keys()
+    # the root-only layout fails TorchRL's check as such, and passes inside torchrl_layout
+    ro = TransformedEnv(base, make_paper_transforms(base, command_noise_level=1.0, seed=0, root_only=True))
+    with pytest.raises(KeyError, match="actor_proprio"):
+        check_env_specs(ro, seed=0)
+    with torchrl_layout(ro):
+        check_env_specs(ro, seed=0)
+    assert ro.transform[1].root_only  # restored after the block
+    assert TransformsConfig().root_only is False
     spec = env.observation_spec
     assert spec[K.PROPRIO_HISTORY].shape == (N, 10, K.PROPRIO_DIM)
     assert spec[K.COMMAND_WINDOW].shape == (N, 21, K.COMMAND_DIM)
@@ -89,7 +100,7 @@ def test_each_transform_alone(base, make):
 
 
 def test_root_only_layout_matches_collector_storage(base):
-    env = TransformedEnv(base, make_paper_transforms(base))
+    env = TransformedEnv(base, make_paper_transforms(base, config=TransformsConfig(root_only=True)))
     fake = env.fake_tensordict()
     actor_keys = (K.ACTOR_PROPRIO, K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.COMMAND_WINDOW_MASK)
     for k in actor_keys:
@@ -363,7 +374,8 @@ def test_stack_after_env_to_device(library, device):
 def test_full_stack_on_g1_tracking_env():
     envs = pytest.importorskip("rgmt.envs", reason="G1TrackingEnv not available")
     base = envs.G1TrackingEnv(num_envs=2, seed=0)
-    env = TransformedEnv(base, make_paper_transforms(base, seed=0))
+    check_env_specs(TransformedEnv(base, make_paper_transforms(base, seed=0)), seed=0)
+    env = TransformedEnv(base, make_paper_transforms(base, seed=0, root_only=True))
     with torchrl_layout(env):
         check_env_specs(env, seed=0)
     data, _ = run_steps(env, 4)
@@ -371,3 +383,46 @@ def test_full_stack_on_g1_tracking_env():
     torch.testing.assert_close(data[K.COMMAND_WINDOW][:, :, 10], data[K.COMMAND], rtol=0, atol=0)  # no command noise
     assert torch.equal(data[K.PROPRIO_HISTORY][..., -1, :], data[K.ACTOR_PROPRIO])
     assert not torch.allclose(data[K.ACTOR_PROPRIO], data[K.PROPRIO])  # the actor's view is noisy, the critic's not
+
+
+def _mock_paper_env(root_only=False):
+    base = MockTrackingEnv(make_library(), num_envs=3)
+    return TransformedEnv(base, make_paper_transforms(base, seed=0, observation_noise_level=0.0, root_only=root_only))
+
+
+@pytest.mark.parametrize("kind", ["serial", "parallel"])
+def test_default_stack_inside_batched_envs(kind):
+    """Inside SerialEnv/ParallelEnv workers the default stack passes TorchRL's checks and keeps
+    real histories; a root-only stack is refused there with a clear error."""
+    from functools import partial
+
+    from torchrl.envs import ParallelEnv, SerialEnv
+
+    make = (lambda fn: SerialEnv(2, fn)) if kind == "serial" else (lambda fn: ParallelEnv(2, fn, mp_start_method="fork"))
+    env = make(partial(_mock_paper_env))
+    try:
+        check_env_specs(env, seed=0)
+        data, _ = run_steps(env, 14)
+        data = data.transpose(1, 2)  # [workers, envs, time]; partial resets happen inside the workers
+        done = data["next", "done"].squeeze(-1)
+        assert done.any() and not done.all()
+        hist = data["next", K.PROPRIO_HISTORY]
+        assert torch.equal(hist[..., -1, :], data["next", K.ACTOR_PROPRIO])
+        assert torch.equal(hist[..., -2, :][~done], data[K.ACTOR_PROPRIO][~done])  # pushed, not restarted
+        after = data[K.PROPRIO_HISTORY][..., 1:, :, :][done[..., :-1]]  # root right after a reset: refilled
+        assert after.shape[0] > 0 and torch.equal(after, after[:, -1:].expand_as(after))
+    finally:
+        env.close()
+    with pytest.raises(RuntimeError, match="root_only=True.*outside the batched env"):
+        make(partial(_mock_paper_env, root_only=True))
+
+
+def test_trainer_keeps_the_root_only_layout():
+    """The trainer's config asks for root-only storage explicitly (the factory's default is TorchRL's layout)."""
+    from rgmt.training.config import TrainConfig
+
+    cfg = TrainConfig()
+    assert cfg.transforms.root_only and not TransformsConfig().root_only
+    assert TrainConfig.from_dict(cfg.to_dict()).transforms.root_only
+    stack = make_paper_transforms(config=cfg.transforms)
+    assert all(t.root_only for t in stack)

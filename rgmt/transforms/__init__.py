@@ -10,8 +10,9 @@ Each is an ordinary :class:`torchrl.envs.transforms.Transform` usable with ``Tra
 * :class:`CommandNoise`: the paper's Table I jitter on the window, with a settable level;
 * :func:`make_paper_transforms`: the four in the paper's order.
 
-In the paper stack, actor-only outputs are stored once per collected step (root only, not in
-``"next"``); see :mod:`rgmt.transforms.history` and :func:`torchrl_layout`.
+The stack uses TorchRL's usual root + ``"next"`` layout by default; ``root_only=True`` (the
+trainer's) stores actor-only outputs once per collected step; see :mod:`rgmt.transforms.history`
+and :func:`torchrl_layout`.
 """
 
 from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig

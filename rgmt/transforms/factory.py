@@ -9,11 +9,18 @@ Order matters and is fixed here:
 4. :class:`CommandNoise` on ``command_window`` in place (the actor's window; the critic's
    ``command`` stays exact).
 
-The stack is built with ``root_only=True`` (``TransformsConfig.root_only``): the actor-only
-outputs are stored once per collected step, at the root, which halves the history's and the
-window's share of rollout memory against TorchRL's usual root + ``"next"`` layout (see
-:mod:`rgmt.transforms.history`; wrap ``check_env_specs`` in
-:func:`rgmt.transforms.torchrl_layout`).
+Layout. By default the stack follows TorchRL's usual layout: every output is written at the root
+and in ``"next"`` of each step, so ``torchrl.envs.utils.check_env_specs`` passes on it and it runs
+inside ``SerialEnv``/``ParallelEnv`` workers. ``TransformsConfig(root_only=True)`` (what the
+trainer uses, :class:`rgmt.training.config.TrainConfig`) stores the actor-only outputs
+(``actor_proprio``, ``proprio_history``, ``command_window`` and its mask) once per collected
+step, at the root only (see :mod:`rgmt.transforms.history`). Measured with
+``benchmarks/transforms_memory.py --env g1 --num-envs 256``: 9,721 B per collected env step
+against 17,026 B in the usual layout (0.57x; the history alone 3,720 B against 7,440 B), i.e.
+about 7 MiB less per collected step of 1,024 envs, for the same step time. A root-only stack is
+refused inside a batched env's worker (the worker does not run the post-step hook that drops
+the ``"next"`` copies): put it around the ``SerialEnv``/``ParallelEnv`` instead, and wrap
+``check_env_specs`` on it in :func:`rgmt.transforms.torchrl_layout`.
 """
 
 from __future__ import annotations
@@ -43,7 +50,7 @@ class TransformsConfig:
     observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
     command_noise: CommandNoiseConfig = field(default_factory=lambda: CommandNoiseConfig(level=0.0))
     noisy_command_key: str | None = None  # also write the noisy current command under this key
-    root_only: bool = True  # store actor-only outputs once per collected step (root, not "next")
+    root_only: bool = False  # True: actor-only outputs stored once per collected step (the trainer's layout)
     seed: int | None = None
 
 
@@ -55,6 +62,7 @@ def make_paper_transforms(
     library: MotionLibrary | None = None,
     observation_noise_level: float | None = None,
     seed: int | None = None,
+    root_only: bool | None = None,
 ) -> Compose:
     """The paper's transform stack as a :class:`~torchrl.envs.transforms.Compose`.
 
@@ -67,6 +75,8 @@ def make_paper_transforms(
         library: the motion library for the window.
         observation_noise_level: overrides ``config.observation_noise.level`` (default 1.0).
         seed: seeds the noise transforms (``seed``, ``seed + 1``); default ``config.seed``.
+        root_only: overrides ``config.root_only`` (default False, TorchRL's usual layout; True
+            saves rollout memory, see the module docstring).
 
     Example:
         >>> env = TransformedEnv(base_env, make_paper_transforms(base_env, command_noise_level=2.0))
@@ -75,15 +85,16 @@ def make_paper_transforms(
     if library is None and env is not None:
         library = getattr(env, "motion_library", None)
     seed = cfg.seed if seed is None else seed
+    root_only = cfg.root_only if root_only is None else bool(root_only)
     stack = Compose(
-        ObservationNoise(cfg.observation_noise, level=observation_noise_level, root_only=cfg.root_only),
-        ProprioHistory(cfg.history_length, padding=cfg.history_padding, root_only=cfg.root_only),
-        CommandWindow(library, cfg.window_half_length, lookahead=cfg.lookahead, root_only=cfg.root_only),
+        ObservationNoise(cfg.observation_noise, level=observation_noise_level, root_only=root_only),
+        ProprioHistory(cfg.history_length, padding=cfg.history_padding, root_only=root_only),
+        CommandWindow(library, cfg.window_half_length, lookahead=cfg.lookahead, root_only=root_only),
         CommandNoise(
             command_noise_level,
             config=cfg.command_noise,
             current_key=cfg.noisy_command_key,
-            root_only=cfg.root_only,
+            root_only=root_only,
         ),
     )
     if seed is not None:

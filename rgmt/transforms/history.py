@@ -15,8 +15,8 @@ that is 7,440 bytes per environment step, more than everything else the env writ
   transform holds no state, so partial resets, ``env.to(device)`` and cloning need no
   bookkeeping; a root without a history (a hand-made tensordict) starts a fresh
   one.
-* **Root only in collected data** (``root_only=True``; the default of the paper stack built by
-  :func:`~rgmt.transforms.make_paper_transforms`, off for a transform built alone). After ``step_mdp`` has
+* **Root only in collected data** (``root_only=True``; off by default, on in the trainer's stack,
+  ``TransformsConfig(root_only=True)``). After ``step_mdp`` has
   carried ``("next", out_key)`` to the root of the next step, the transform drops it from the
   post-step tensordict that collectors and ``env.rollout`` store (TorchRL's
   ``_post_step_mdp_hooks``), and :meth:`transform_fake_tensordict` drops it from the layout a
@@ -27,8 +27,10 @@ that is 7,440 bytes per environment step, more than everything else the env writ
   ``root_only=False`` for TorchRL's usual layout (e.g. a critic that reads the history).
   ``torchrl.envs.utils.check_env_specs`` insists on every observation key in ``"next"`` of the
   stored rollout, so run it inside :func:`torchrl_layout` (which switches ``root_only`` off for
-  the duration). The hook does not run inside ``SerialEnv``/``ParallelEnv`` workers: put a
-  root-only transform outside the batched env. TorchRL's ``env.rollout(...,
+  the duration). The hook does not run inside ``SerialEnv``/``ParallelEnv`` workers, so a
+  root-only transform refuses to be built into one (TorchRL's ``_check_batched_worker_compat``):
+  put it outside the batched env. With ``root_only=False`` the transforms work inside workers
+  (the history is computed from the root each worker receives). TorchRL's ``env.rollout(...,
   break_when_any_done=False)`` runs its *last* step with a plain ``env.step``, so that one step
   keeps its ``"next"`` outputs and the rollout comes back as a lazy stack; collectors,
   ``step_and_maybe_reset`` loops and ``rollout(break_when_any_done=True)`` store all steps alike.

@@ -1,0 +1,291 @@
+"""Watch a policy track a clip, live, in MuJoCo's interactive viewer, with the reference as a ghost.
+
+    python recipes/play.py --checkpoint runs/train_full-*/checkpoints/last.pt --clip walk
+    python recipes/play.py --onnx export/policy.onnx --motions clips/
+    python recipes/play.py --zero-policy                      # PD tracking of the reference only
+    python recipes/play.py --checkpoint CKPT --video play.mp4  # offscreen video instead of the viewer
+
+Keys in the viewer: space pause / resume; right arrow one control step (while paused); enter
+restart the clip; N / P next / previous clip; G ghost on / off. The clip restarts when it ends
+(or when the robot would have been terminated in training: play uses the evaluation env, which
+does not terminate; press enter after a fall).
+
+Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY`` on Linux, or the viewer fails to open)
+it says so and records the same rollout offscreen instead (:mod:`rgmt.viz.render`, needs EGL or
+OSMesa), to ``--video`` (default ``play.mp4``; a GIF without imageio).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import torch
+from tensordict.nn import InteractionType, set_interaction_type
+
+# GLFW key codes, as the viewer's key_callback receives them
+KEY_ACTIONS = {32: "pause", 262: "step", 257: "restart", 78: "next_clip", 80: "prev_clip", 71: "ghost"}
+KEY_HELP = "space pause/resume | right arrow one step (paused) | enter restart | N / P next / previous clip | G ghost"
+GHOST_RGBA = np.array([0.25, 0.6, 1.0, 0.35], dtype=np.float32)
+
+
+def display_available() -> tuple[bool, str]:
+    """Whether an on-screen window can be opened here, and why not."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return False, "no display: neither DISPLAY nor WAYLAND_DISPLAY is set"
+    return True, ""
+
+
+class PlayController:
+    """What the keys do, apart from any viewer: pause, single steps, restart, clip switch, ghost.
+
+    ``key_callback`` runs on the viewer's thread and only queues the key; :meth:`tick` (main
+    thread) applies the queued keys and advances the env one control step unless paused.
+    """
+
+    def __init__(self, env, policy, clip: int = 0, ghost: bool = True):
+        self.env, self.policy = env, policy
+        self.base = getattr(env, "base_env", env)
+        if self.base.num_envs != 1:
+            raise ValueError(f"play runs one robot; the env has {self.base.num_envs}")
+        self.library = self.base.motion_library
+        if not 0 <= clip < self.library.num_clips:
+            raise IndexError(f"clip {clip} out of range [0, {self.library.num_clips})")
+        self.clip, self.ghost, self.paused = int(clip), bool(ghost), False
+        self.steps = self.restarts = 0
+        self._keys: queue.SimpleQueue = queue.SimpleQueue()
+        self.td = None
+        self.restart()
+
+    # ------------------------------------------------------------------ input
+    def key_callback(self, keycode: int) -> None:
+        action = KEY_ACTIONS.get(int(keycode))
+        if action is not None:
+            self._keys.put(action)
+
+    def restart(self) -> None:
+        """Back to frame 0 of the current clip."""
+        self.td = self.env.reset(reset_clip=self.clip, reset_frame=0)
+        self.restarts += 1
+
+    def _apply(self, action: str) -> None:
+        if action == "pause":
+            self.paused = not self.paused
+        elif action == "restart":
+            self.restart()
+        elif action in ("next_clip", "prev_clip"):
+            self.clip = (self.clip + (1 if action == "next_clip" else -1)) % self.library.num_clips
+            self.restart()
+        elif action == "ghost":
+            self.ghost = not self.ghost
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> None:
+        """One control step of the policy; at the end of the clip (done) the clip restarts."""
+        from torchrl.envs.utils import step_mdp
+
+        with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
+            out = self.env.step(self.policy(self.td))
+        self.steps += 1
+        if bool(out.get(("next", "done")).any()):
+            self.restart()
+        else:
+            self.td = step_mdp(out)
+
+    def tick(self) -> bool:
+        """Apply the queued keys, then step unless paused (a queued single step steps anyway).
+        Returns whether anything changed (then the viewer needs a sync)."""
+        changed, step_once = False, False
+        while True:
+            try:
+                action = self._keys.get_nowait()
+            except queue.Empty:
+                break
+            if action == "step":
+                step_once = step_once or self.paused
+            else:
+                self._apply(action)
+                changed = True
+        if self.paused and not step_once:
+            return changed
+        self.step()
+        return True
+
+    # ------------------------------------------------------------------ state
+    @property
+    def clip_name(self) -> str:
+        return self.library.clip_names[self.clip]
+
+    @property
+    def frame(self) -> int:
+        return int(self.base.frame[0])
+
+    def status(self) -> str:
+        n = int(self.library.clip_length[self.clip])
+        return f"{self.clip_name}  frame {self.frame}/{n - 1}" + ("  [paused]" if self.paused else "")
+
+
+class ViewerScene:
+    """The viewer's ``MjData`` (copied from the env's world 0) and the reference ghost in ``user_scn``."""
+
+    def __init__(self, controller: PlayController):
+        self.controller = controller
+        self.model = controller.base.sim.world_model(0)
+        self.data = mujoco.MjData(self.model)
+        self._ghost_data = mujoco.MjData(self.model)
+        self._option, self._perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
+
+    def update(self, user_scn: mujoco.MjvScene) -> None:
+        src = self.controller.base.sim.world_data(0)
+        self.data.qpos[:], self.data.qvel[:] = src.qpos, src.qvel
+        self.data.time = src.time
+        mujoco.mj_forward(self.model, self.data)
+        user_scn.ngeom = 0
+        if self.controller.ghost:
+            self._add_ghost(user_scn)
+
+    def _add_ghost(self, scn: mujoco.MjvScene) -> None:
+        c = self.controller
+        ref = c.library.get(c.base.clip[:1], c.base.frame[:1], keys=("root_pos", "root_quat", "joint_pos")).to("cpu")
+        d = self._ghost_data
+        d.qpos[:3] = ref["root_pos"][0].double().numpy()
+        d.qpos[3:7] = ref["root_quat"][0].double().numpy()
+        d.qpos[7:] = ref["joint_pos"][0].double().numpy()
+        mujoco.mj_kinematics(self.model, d)
+        start = scn.ngeom
+        mujoco.mjv_addGeoms(self.model, d, self._option, self._perturb, mujoco.mjtCatBit.mjCAT_DYNAMIC.value, scn)
+        for k in range(start, scn.ngeom):
+            g = scn.geoms[k]
+            g.rgba[:] = GHOST_RGBA
+            g.matid, g.segid, g.castshadow, g.transparent = -1, -1, 0, 1
+
+
+def run_viewer(controller: PlayController, viewer, scene: ViewerScene, realtime: bool = True,
+               max_ticks: int | None = None) -> int:
+    """Drive ``viewer`` (a ``mujoco.viewer.Handle`` or anything with ``is_running``, ``lock``,
+    ``sync`` and ``user_scn``) until it closes; returns the ticks run."""
+    dt = controller.base.step_dt
+    ticks, last_status = 0, None
+    while viewer.is_running() and (max_ticks is None or ticks < max_ticks):
+        t0 = time.perf_counter()
+        if controller.tick() or ticks == 0:
+            with viewer.lock():
+                scene.update(viewer.user_scn)
+            viewer.sync()
+        status = controller.status()
+        if hasattr(viewer, "set_texts") and status != last_status:
+            viewer.set_texts((None, None, status, KEY_HELP))
+            last_status = status
+        ticks += 1
+        if realtime:
+            time.sleep(max(0.0, dt - (time.perf_counter() - t0)))
+    return ticks
+
+
+# ---------------------------------------------------------------------- policy and env
+def load_policy(args, library):
+    """The command line's policy with the env and transforms configs it was trained with
+    (:class:`rgmt.evaluation.policies.PolicyUnderTest`)."""
+    from rgmt.evaluation.policies import resolve_policies
+
+    return resolve_policies(
+        checkpoints=[args.checkpoint] if args.checkpoint else [], onnx=[args.onnx] if args.onnx else [],
+        zero_policy=args.zero_policy, library=library,
+    )[0]
+
+
+def make_play_env(library, pol, seed: int = 0):
+    from rgmt.training.environment import evaluation_env_config, make_env
+
+    return make_env(library, 1, evaluation_env_config(pol.env_config), pol.transforms_config, device="cpu", seed=seed)
+
+
+def clip_index(library, clip: str | None) -> int:
+    if clip is None:
+        return 0
+    names = library.clip_names
+    if clip in names:
+        return names.index(clip)
+    if clip.lstrip("-").isdigit() and 0 <= int(clip) < len(names):
+        return int(clip)
+    raise SystemExit(f"error: no clip {clip!r} in the motions (have {', '.join(names)})")
+
+
+def record_offscreen(env, policy, clip: int, path: str, steps: int | None, ghost: bool, width: int, height: int) -> Path | None:
+    """The offscreen video path (rgmt.viz.render); None (and a message) without a GL backend."""
+    from rgmt.viz.render import gl_available, gl_unavailable_reason, record_rollout, write_video
+
+    if not gl_available():
+        print(f"error: offscreen rendering needs an OpenGL backend (MUJOCO_GL=egl or osmesa): {gl_unavailable_reason()}",
+              file=sys.stderr)
+        return None
+    base = getattr(env, "base_env", env)
+    n = int(base.motion_library.clip_length[clip]) - 1 if steps is None else int(steps)
+
+    def act(td):
+        with set_interaction_type(InteractionType.DETERMINISTIC):
+            return policy(td)
+
+    frames = record_rollout(env, act, steps=n, start={"reset_clip": clip, "reset_frame": 0}, ghost=ghost,
+                            width=width, height=height)
+    return write_video(frames, path, fps=1.0 / base.step_dt)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="training checkpoint (.pt)")
+    src.add_argument("--onnx", help="exported policy (.onnx, with its metadata)")
+    src.add_argument("--zero-policy", action="store_true", help="a = 0: PD tracking of the reference joints")
+    p.add_argument("--clip", default=None, help="clip name or index to start with (default: the first)")
+    p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled)")
+    p.add_argument("--video", default=None, metavar="OUT", help="record offscreen to OUT (.mp4/.gif) instead of opening the viewer")
+    p.add_argument("--steps", type=int, default=None, help="video length in control steps (default: the clip's length)")
+    p.add_argument("--no-ghost", action="store_true", help="start with the reference ghost hidden")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+
+    from rgmt.envs.tracking_env import make_library
+
+    library = make_library(args.motions, "cpu")
+    clip = clip_index(library, args.clip)
+    pol = load_policy(args, library)
+    env = make_play_env(library, pol, seed=args.seed)
+    try:
+        video = args.video
+        if video is None:
+            ok, why = display_available()
+            if ok:
+                try:
+                    import mujoco.viewer
+
+                    controller = PlayController(env, pol.policy, clip=clip, ghost=not args.no_ghost)
+                    scene = ViewerScene(controller)
+                    print(f"playing {pol.name} on {controller.clip_name}; keys: {KEY_HELP}")
+                    with mujoco.viewer.launch_passive(scene.model, scene.data, key_callback=controller.key_callback) as viewer:
+                        run_viewer(controller, viewer, scene)
+                    return 0
+                except Exception as err:  # no GLFW, no usable GL context, ...
+                    why = f"the interactive viewer could not open ({type(err).__name__}: {err})"
+            video = "play.mp4"
+            print(f"{why}. The interactive viewer needs a display; recording the rollout offscreen to {video} instead "
+                  "(choose the file with --video OUT; python -m rgmt.viz.render has more options).")
+        out = record_offscreen(env, pol.policy, clip, video, args.steps, not args.no_ghost, args.width, args.height)
+        if out is None:
+            return 2
+        print(f"wrote {out} ({pol.name} on {library.clip_names[clip]})")
+        return 0
+    finally:
+        env.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
