@@ -4,9 +4,13 @@
         --motions ../shared/motions --manifest recipes/manifests/shared_motions.json --out eval/
     python recipes/evaluate.py --onnx export/policy.onnx --out eval_onnx/      # bundled clips
     python recipes/evaluate.py --zero-policy --seeds 1 --out eval_zero/
+    python recipes/evaluate.py --peer twist2 --peer-dir ../shared/peers/twist2 --zero-policy \
+        --motions ../shared/motions --manifest recipes/manifests/shared_motions.json --out eval_peers/
 
-Policies can be combined (each becomes one row of the Table (a) layout). Every clip is tracked
-from its first to its last frame, long clips in segments of --segment-s seconds (protocol and
+Policies can be combined (each becomes one row of the Table (a) layout). A peer (--peer, a
+released tracker: rgmt.evaluation.peers) runs in its own simulation setup under the same protocol
+and metrics; its files come from --peer-dir (default $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME).
+Every clip is tracked from its first to its last frame, long clips in segments of --segment-s seconds (protocol and
 metric definitions: rgmt.evaluation.rollout / rgmt.evaluation.metrics). Writes DIR/metrics.json
 (per episode, clip, subset and overall, per policy), DIR/metrics.csv and DIR/table.txt, and with
 --video-worst K a video of the K worst segments of each policy in DIR/videos/.
@@ -19,6 +23,7 @@ from pathlib import Path
 
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
+from rgmt.evaluation.peers import PEERS, PeerError, evaluate_peer, resolve_peers
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.report import table_a, write_metrics
 from rgmt.evaluation.videos import record_worst
@@ -29,6 +34,9 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", action="append", default=[], metavar="PATH", help="training checkpoint (repeatable)")
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true", help="also evaluate a = 0 (PD tracking of the reference)")
+    p.add_argument("--peer", action="append", default=[], choices=sorted(PEERS), help="a released tracker to evaluate beside (repeatable)")
+    p.add_argument("--peer-dir", action="append", default=[], metavar="PATH",
+                   help="folder of the peer's files, one per --peer in the same order (default: $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME)")
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled clips)")
     p.add_argument("--manifest", default=None, help='subsets as JSON {"subset": ["file/clip name or glob", ...]}; default: by folder')
     p.add_argument("--out", required=True, help="output folder")
@@ -42,6 +50,10 @@ def main(argv=None) -> int:
     p.add_argument("--video-worst", type=int, default=0, metavar="K", help="render the K worst segments of each policy")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
+    try:
+        peers = resolve_peers(args.peer, args.peer_dir)
+    except (PeerError, ValueError) as err:
+        p.error(str(err))
 
     library = make_library(args.motions, args.device)
     subsets, warnings = None, []
@@ -49,7 +61,9 @@ def main(argv=None) -> int:
         subsets, warnings = assign_subsets(library.clips, args.manifest, args.motions or ())
     for w in warnings:
         print(f"warning: manifest entry matches no clip: {w}", file=sys.stderr)
-    policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
+    policies = []
+    if args.checkpoint or args.onnx or args.zero_policy or not peers:
+        policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
                            command_noise_level=args.cmd_noise, max_envs=args.max_envs,
                            max_segments_per_clip=args.max_segments_per_clip, progress=not args.quiet)
@@ -66,6 +80,16 @@ def main(argv=None) -> int:
             for path in record_worst(pol.policy, library, pol.env_config, pol.transforms_config, r, out / "videos" / pol.name.replace("/", "_"),
                                      k=args.video_worst, device=args.device):
                 print(f"video: {path}")
+    for peer in peers:
+        t0 = time.perf_counter()
+        r = evaluate_peer(peer.peer, library, cfg, subsets=subsets)
+        name = peer.name if peer.name not in results else f"peer:{peer.name}"
+        r.meta["policy"], r.meta["wall_s"] = name, round(time.perf_counter() - t0, 1)
+        results[name] = r
+        texts.append(r.table(f"{name}  (peer, own simulation; {r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)"))
+        print(texts[-1] + "\n", flush=True)
+        if args.video_worst:
+            print(f"note: no videos for peer {peer.name} (videos are rendered by rgmt's env)", file=sys.stderr)
     summary = "Table (a) layout: success and E_MPJPE (mm, mean ± std over seeds) per subset\n" + table_a(results)
     print(summary)
     info = {"motions": args.motions or ["bundled"], "manifest": args.manifest, "evaluation": vars(cfg) | {"seeds": list(cfg.seeds)}}

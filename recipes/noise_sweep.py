@@ -5,6 +5,8 @@
     python recipes/noise_sweep.py --checkpoint CKPT --motions ../shared/motions --clips walk1_subject1 \\
         --levels 0 2 5 10 15 --out sweep_walk/
 
+Peers (--peer twist2 --peer-dir PATH) get the same Table I noise on the reference command before
+it becomes their own reference observation (which terms map: rgmt.evaluation.peers.twist2).
 By default the noise corrupts the policy's command window only (the PD anchor q_ref stays the
 clean reference, as in training); --noisy-pd-anchor also moves the anchor to the noisy current
 frame, which is what a robot fed by a noisy source experiences. Writes DIR/noise_sweep.csv (one row per policy and level, mean ± std over seeds) and
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig
+from rgmt.evaluation.peers import PEERS, PeerError, resolve_peers
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.sweep import PAPER_LEVELS, noise_sweep, plot_sweep, write_sweep_csv
 
@@ -26,6 +29,8 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", action="append", default=[], metavar="PATH", help="training checkpoint (repeatable)")
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true")
+    p.add_argument("--peer", action="append", default=[], choices=sorted(PEERS), help="a released tracker (repeatable)")
+    p.add_argument("--peer-dir", action="append", default=[], metavar="PATH", help="folder of each --peer's files, same order")
     p.add_argument("--motions", nargs="+", default=None, help="motion files/folders (default: bundled clips)")
     p.add_argument("--clips", nargs="+", default=(), help="evaluate only these clips (names)")
     p.add_argument("--levels", nargs="+", type=float, default=list(PAPER_LEVELS), help="noise levels (1.0 = 100 %% of Table I)")
@@ -38,9 +43,16 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    try:
+        peers = resolve_peers(args.peer, args.peer_dir)
+    except (PeerError, ValueError) as err:
+        p.error(str(err))
 
     library = make_library(args.motions, args.device)
-    policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
+    policies = []
+    if args.checkpoint or args.onnx or args.zero_policy or not peers:
+        policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
+    policies += peers
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
                            max_segments_per_clip=args.max_segments_per_clip, clips=tuple(args.clips),
                            noisy_pd_anchor=args.noisy_pd_anchor)

@@ -45,3 +45,52 @@ def acceleration_error(body_pos: Tensor, ref_body_pos: Tensor, mask: Tensor | No
     ref_acc = ref_body_pos[2:] - 2 * ref_body_pos[1:-1] + ref_body_pos[:-2]
     m = None if mask is None else mask[2:] & mask[1:-1] & mask[:-2]
     return 1000.0 * _masked_mean((acc - ref_acc).norm(dim=-1), m)
+
+
+class SegmentErrors:
+    """Running per-segment sums of the four errors over the frames before a fall, for a batch of
+    ``n`` segments rolled in lockstep (any simulator: the evaluators of rgmt policies and of peers
+    feed it the same way). Keeps the last three keypoint frames for E_vel and E_acc."""
+
+    NAMES = ("mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
+
+    def __init__(self, body_pos: Tensor, ref_body_pos: Tensor, keypoints, root: int):
+        import torch
+
+        n, dev = body_pos.shape[0], body_pos.device
+        self.kp, self.root = keypoints, int(root)
+        self.sums = {k: torch.zeros(n, device=dev, dtype=torch.float64) for k in self.NAMES}
+        self.counts = {k: torch.zeros(n, device=dev, dtype=torch.float64) for k in ("pos", "vel", "acc")}
+        # the reset frame counts for the differences, not for the position errors
+        self.history = [(body_pos[:, keypoints], ref_body_pos[:, keypoints], torch.ones(n, dtype=torch.bool, device=dev))]
+
+    def add(self, body_pos: Tensor, ref_body_pos: Tensor, valid: Tensor) -> None:
+        """One frame of every segment; ``valid`` [n] marks segments still tracking (not fallen, not over)."""
+        import torch
+
+        bk, rk = body_pos[:, self.kp], ref_body_pos[:, self.kp]
+        self.history = (self.history + [(bk, rk, valid)])[-3:]
+        f = valid.double()
+        self.sums["mpjpe_mm"] += mpjpe(body_pos[None], ref_body_pos[None], root=self.root).double() * f
+        self.sums["mpkpe_mm"] += mpkpe(bk[None], rk[None]).double() * f
+        self.counts["pos"] += f
+        b, r, v = (torch.stack(x) for x in zip(*self.history))
+        if len(self.history) >= 2:
+            ok = (v[-1] & v[-2]).double()
+            self.sums["vel_mm_per_frame"] += velocity_error(b[-2:], r[-2:]).double() * ok
+            self.counts["vel"] += ok
+        if len(self.history) == 3:
+            ok = v.all(0).double()
+            self.sums["acc_mm_per_frame2"] += acceleration_error(b, r).double() * ok
+            self.counts["acc"] += ok
+
+    def rows(self, segments, seed: int, success) -> list[dict]:
+        """One row per segment: its start, success, and each error's sum and frame count."""
+        out = []
+        for i, s in enumerate(segments):
+            row = {"clip_index": s.clip, "start": s.start, "steps": s.steps, "seed": seed, "success": bool(success[i])}
+            for k, c in zip(self.NAMES, ("pos", "pos", "vel", "acc")):
+                row[k + "_sum"], row[k + "_count"] = float(self.sums[k][i]), float(self.counts[c][i])
+            row["frames"] = int(self.counts["pos"][i])
+            out.append(row)
+        return out

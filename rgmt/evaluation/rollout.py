@@ -40,7 +40,7 @@ from rgmt.robot import g1
 from rgmt.training.environment import evaluation_env_config, make_env
 from rgmt.transforms import TransformsConfig
 
-__all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "ZeroResidualPolicy"]
+__all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "summarise", "chosen_clips", "ZeroResidualPolicy"]
 
 METRICS = ("success", "survival", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
 _ERRORS = METRICS[2:]
@@ -125,9 +125,6 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
     model_bodies = torch.tensor([g1.BODY_NAMES.index(b) for b in library.body_names], device=dev)
     kp = library.body_index(g1.KEYPOINT_BODIES).to(dev)
     root = int(library.body_index([g1.ROOT_BODY])[0])
-    zeros = lambda: torch.zeros(n, device=dev, dtype=torch.float64)  # noqa: E731
-    sums = {k: zeros() for k in _ERRORS}
-    counts = {k: zeros() for k in ("pos", "vel", "acc")}
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     success = torch.ones(n, dtype=torch.bool, device=dev)
 
@@ -137,9 +134,7 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
         return bp, rp
 
     td = env.reset(reset_clip=clip, reset_frame=start)
-    # the last three frames' keypoints (robot, reference) and validity, for E_vel and E_acc
-    bp0, rp0 = positions()
-    history = [(bp0[:, kp], rp0[:, kp], torch.ones(n, dtype=torch.bool, device=dev))]  # the reset frame
+    errors = metrics.SegmentErrors(*positions(), kp, root)
     horizon = int(steps.max())
     bar = None
     if progress:
@@ -157,22 +152,7 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                 success &= ~(fell & alive & in_seg)
                 alive &= ~fell
                 valid = alive & in_seg
-                bp, rp = positions()
-                bk, rk = bp[:, kp], rp[:, kp]
-                history = (history + [(bk, rk, valid)])[-3:]
-                f = valid.double()
-                sums["mpjpe_mm"] += metrics.mpjpe(bp[None], rp[None], root=root).double() * f
-                sums["mpkpe_mm"] += metrics.mpkpe(bk[None], rk[None]).double() * f
-                counts["pos"] += f
-                b, r, v = (torch.stack(x) for x in zip(*history))
-                if len(history) >= 2:
-                    ok = (v[-1] & v[-2]).double()
-                    sums["vel_mm_per_frame"] += metrics.velocity_error(b[-2:], r[-2:]).double() * ok
-                    counts["vel"] += ok
-                if len(history) == 3:
-                    ok = v.all(0).double()
-                    sums["acc_mm_per_frame2"] += metrics.acceleration_error(b, r).double() * ok
-                    counts["acc"] += ok
+                errors.add(*positions(), valid)
                 td = step_mdp(td)
                 if bar is not None:
                     bar.update(1)
@@ -180,14 +160,7 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
         if bar is not None:
             bar.close()
         env.close()
-    out = []
-    for i, s in enumerate(segs):
-        row = {"clip_index": s.clip, "start": s.start, "steps": s.steps, "seed": seed, "success": bool(success[i])}
-        for k, c in (("mpjpe_mm", "pos"), ("mpkpe_mm", "pos"), ("vel_mm_per_frame", "vel"), ("acc_mm_per_frame2", "acc")):
-            row[k + "_sum"], row[k + "_count"] = float(sums[k][i]), float(counts[c][i])
-        row["frames"] = int(counts["pos"][i])
-        out.append(row)
-    return out
+    return errors.rows(segs, seed, success)
 
 
 def _clip_seed_metrics(rows: list[dict]) -> dict:
@@ -241,16 +214,33 @@ def evaluate(
     if cfg.noisy_pd_anchor:
         tcfg.noisy_command_key = tcfg.noisy_command_key or "noisy_command"
         env_cfg.pd_anchor_key = tcfg.noisy_command_key
-    names = library.clip_names
-    unknown = [c for c in cfg.clips if c not in names]
-    if unknown:
-        raise KeyError(f"no clips named {unknown} in the library (have {list(names)})")
-    chosen = tuple(names.index(c) for c in cfg.clips) if cfg.clips else tuple(range(library.num_clips))
+    chosen = chosen_clips(library, cfg)
     segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip, chosen)
     episodes: list[dict] = []
     for seed in cfg.seeds:
         for i in range(0, len(segs), cfg.max_envs):
             episodes += _roll_batch(policy, library, segs[i : i + cfg.max_envs], env_cfg, tcfg, device, int(seed), cfg.progress)
+    result = summarise(episodes, library, chosen, cfg.seeds, subsets)
+    result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
+                   "command_noise_level": tcfg.command_noise.level,
+                   "noisy_pd_anchor": cfg.noisy_pd_anchor, "fps": library.fps, "segments": len(segs)}
+    return result
+
+
+def chosen_clips(library: MotionLibrary, cfg: EvaluationConfig) -> tuple[int, ...]:
+    """Indices of the clips ``cfg.clips`` names (all clips for ``()``); unknown names are an error."""
+    names = library.clip_names
+    unknown = [c for c in cfg.clips if c not in names]
+    if unknown:
+        raise KeyError(f"no clips named {unknown} in the library (have {list(names)})")
+    return tuple(names.index(c) for c in cfg.clips) if cfg.clips else tuple(range(library.num_clips))
+
+
+def summarise(episodes: list[dict], library: MotionLibrary, chosen: tuple[int, ...], seeds, subsets: list[str] | None = None) -> EvaluationResult:
+    """Per-clip, per-subset and overall metrics from episode rows (any simulator's, same fields
+    as :func:`_roll_batch` writes), aggregated as the module docstring says."""
+    names = library.clip_names
+    seeds = tuple(seeds)
     subset_of = list(subsets) if subsets is not None else ["all"] * library.num_clips
     for e in episodes:
         e["clip"], e["subset"] = names[e["clip_index"]], subset_of[e["clip_index"]]
@@ -258,16 +248,16 @@ def evaluate(
     result = EvaluationResult(episodes=episodes)
     per_clip_seed: dict[tuple[int, int], dict] = {}
     for c in chosen:
-        for seed in cfg.seeds:
+        for seed in seeds:
             per_clip_seed[c, seed] = _clip_seed_metrics([e for e in episodes if e["clip_index"] == c and e["seed"] == seed])
         rows = [e for e in episodes if e["clip_index"] == c]
         entry = {"clip": names[c], "subset": subset_of[c], "source": library.clips[c].source_path,
-                 "segments": len(rows) // len(cfg.seeds), "seeds": len(cfg.seeds), "frames": sum(e["frames"] for e in rows)}
-        entry.update(_mean_std([per_clip_seed[c, s] for s in cfg.seeds]))
+                 "segments": len(rows) // len(seeds), "seeds": len(seeds), "frames": sum(e["frames"] for e in rows)}
+        entry.update(_mean_std([per_clip_seed[c, s] for s in seeds]))
         result.per_clip.append(entry)
 
     def group(clips: list[int]) -> dict:
-        per_seed = [{k: float(np.nanmean([per_clip_seed[c, s][k] for c in clips])) for k in METRICS} for s in cfg.seeds]
+        per_seed = [{k: float(np.nanmean([per_clip_seed[c, s][k] for c in clips])) for k in METRICS} for s in seeds]
         return {"clips": len(clips), **_mean_std(per_seed)}
 
     result.aggregate = group(list(chosen))
@@ -275,7 +265,4 @@ def evaluate(
     if len(set(present)) > 1:
         for name in dict.fromkeys(present):
             result.subsets[name] = group([c for c in chosen if subset_of[c] == name])
-    result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
-                   "command_noise_level": tcfg.command_noise.level,
-                   "noisy_pd_anchor": cfg.noisy_pd_anchor, "fps": library.fps, "segments": len(segs)}
     return result

@@ -13,6 +13,7 @@ import csv
 from pathlib import Path
 from typing import Sequence
 
+from rgmt.evaluation.peers.base import evaluate_peer
 from rgmt.evaluation.rollout import METRICS, EvaluationConfig, evaluate
 
 PAPER_LEVELS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)  # 0 … 1500 %
@@ -24,7 +25,8 @@ def noise_sweep(policies: Sequence, library, levels: Sequence[float] = PAPER_LEV
                 device: str = "cpu", progress=None) -> list[dict]:
     """One row per (policy, level): the aggregate metrics (mean ± std over seeds).
 
-    ``policies`` are :class:`rgmt.evaluation.policies.PolicyUnderTest`; ``progress`` is called
+    ``policies`` are :class:`rgmt.evaluation.policies.PolicyUnderTest` or
+    :class:`rgmt.evaluation.peers.PeerUnderTest`; ``progress`` is called
     with each finished row (e.g. to print it).
     """
     rows = []
@@ -32,7 +34,10 @@ def noise_sweep(policies: Sequence, library, levels: Sequence[float] = PAPER_LEV
         for level in levels:
             cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
             cfg.command_noise_level = float(level)
-            r = evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device)
+            if hasattr(pol, "peer"):  # a released tracker in its own simulation (rgmt.evaluation.peers)
+                r = evaluate_peer(pol.peer, library, cfg)
+            else:
+                r = evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device)
             row = {"policy": pol.name, "level": float(level), "percent": 100.0 * float(level), **r.aggregate}
             rows.append(row)
             if progress is not None:

@@ -1,0 +1,277 @@
+"""A released tracker (a *peer*) run in its own simulation setup under rgmt's evaluation protocol.
+
+A peer brings what makes it itself: its MuJoCo model, its physics and policy rates, its control
+law, its observation and how a reference state maps onto its robot. The evaluator brings what
+makes the numbers comparable with rgmt's rows (:mod:`rgmt.evaluation.rollout`): the same clips
+and segments, each started from the reference state of its first frame, the paper's fall
+criterion (root height off the reference by > 0.2 m), and success, survival, E_MPJPE, E_MPKPE,
+E_vel and E_acc over the bodies the peer's model and rgmt's share by name, sampled on the
+library's grid (50 Hz) whatever the peer's own rates.
+
+Timing: reference frame ``k`` of a segment is current during ``[k, k+1) · reference_dt``; the
+peer's policy runs ``reference_dt / policy_dt`` times in that interval (so a 100 Hz policy sees
+each 50 Hz frame twice, as a streamed reference would give it), each policy period being
+``policy_dt / physics_dt`` physics steps. After the interval the robot is compared with frame
+``k + 1``, as rgmt's env does after a control step.
+
+Noise: command noise (Table I, :class:`rgmt.transforms.CommandNoise`) corrupts the reference
+command g_t before the peer turns it into its own reference observation, so only the terms
+the peer reads are affected (which ones: the peer's :meth:`Peer.reference_observation`).
+rgmt's observation noise models rgmt's proprioception and is not applied to peers. Without
+command noise a peer's rollout is deterministic: every seed gives the same episodes, so the
+first seed's rollouts are reused for the others.
+"""
+
+from __future__ import annotations
+
+import copy
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+
+from rgmt.envs.terminations import fell
+from rgmt.evaluation import metrics
+from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, plan_segments, summarise
+from rgmt.motion.library import MotionLibrary
+from rgmt.robot import g1
+
+__all__ = ["Peer", "PeerError", "ReferenceFrames", "evaluate_peer"]
+
+
+class PeerError(ValueError):
+    """A peer's files are missing or do not fit its adapter (names the file and the problem)."""
+
+    def __init__(self, path, problem: str):
+        self.path, self.problem = str(path), problem
+        super().__init__(f"{path}: {problem}")
+
+
+@dataclass
+class ReferenceFrames:
+    """Reference quantities of one frame per env, float64 numpy (rgmt conventions: wxyz, world
+    positions, ``command`` = the paper's g_t, possibly noisy)."""
+
+    root_pos: np.ndarray  # [N, 3]
+    root_quat: np.ndarray  # [N, 4]
+    root_lin_vel_w: np.ndarray  # [N, 3]
+    root_ang_vel_w: np.ndarray  # [N, 3]
+    joint_pos: np.ndarray  # [N, 29]
+    joint_vel: np.ndarray  # [N, 29]
+    command: np.ndarray  # [N, 38] = [v_ref_b, w_ref_b, g_ref_b, q_ref]
+    body_pos_w: np.ndarray  # [N, B, 3] in the library's body order
+
+    @classmethod
+    def gather(cls, library: MotionLibrary, clip: torch.Tensor, frame: torch.Tensor, noise=None) -> "ReferenceFrames":
+        """Frames ``frame`` of clips ``clip`` (clamped to each clip); ``noise`` a CommandNoise for g_t."""
+        f = library.get(clip, frame, keys=("root_pos", "root_quat", "joint_pos", "joint_vel", "command", "body_pos_w",
+                                           "body_lin_vel_w", "body_ang_vel_w"))
+        root = library.body_names.index(g1.ROOT_BODY)
+        command = f["command"]
+        if noise is not None and noise.level != 0.0:
+            command = noise.noisy(command, 1)
+        np64 = lambda x: x.detach().cpu().numpy().astype(np.float64)  # noqa: E731
+        return cls(np64(f["root_pos"]), np64(f["root_quat"]), np64(f["body_lin_vel_w"][:, root]), np64(f["body_ang_vel_w"][:, root]),
+                   np64(f["joint_pos"]), np64(f["joint_vel"]), np64(command), np64(f["body_pos_w"]))
+
+
+class Peer(ABC):
+    """The interface a released tracker implements to be evaluated (see the module docstring).
+
+    ``model`` is the peer's own MuJoCo model with the physics step it is evaluated with;
+    ``physics(data, ctrl)`` advances one policy period under the peer's control law. Batch
+    methods take ``rows``, the indices of the envs concerned, so a peer can keep per-env state
+    (histories, last actions) for a batch set up by :meth:`reset`.
+    """
+
+    name: str = "peer"
+    physics_dt: float
+    policy_dt: float
+    reference_dt: float
+    model: mujoco.MjModel
+    source: str  # where the peer's files came from (for reports and errors)
+
+    @property
+    def decimation(self) -> int:
+        """Physics steps per policy call."""
+        return int(round(self.policy_dt / self.physics_dt))
+
+    @property
+    def policy_per_reference(self) -> int:
+        """Policy calls per reference frame."""
+        return int(round(self.reference_dt / self.policy_dt))
+
+    @abstractmethod
+    def start_state(self, ref: ReferenceFrames) -> tuple[np.ndarray, np.ndarray]:
+        """The peer's ``(qpos [N, nq], qvel [N, nv])`` for the reference states ``ref``."""
+
+    @abstractmethod
+    def reset(self, n: int) -> None:
+        """Start a batch of ``n`` episodes (clear histories and last actions)."""
+
+    @abstractmethod
+    def reference_observation(self, ref: ReferenceFrames) -> np.ndarray:
+        """The peer's reference (command) observation [N, M] from rgmt's reference frames."""
+
+    @abstractmethod
+    def act(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, reference_obs: np.ndarray) -> np.ndarray:
+        """One policy call for envs ``rows``: the controls [R, nu] to hold for one policy period."""
+
+    def physics(self, data: mujoco.MjData, ctrl: np.ndarray) -> None:
+        """One policy period of physics with ``ctrl`` held (override for a control law that needs
+        Python at physics rate; the default expects it inside the model's actuators)."""
+        data.ctrl[:] = ctrl
+        mujoco.mj_step(self.model, data, nstep=self.decimation)
+
+    def body_ids(self, names) -> tuple[np.ndarray, list[int]]:
+        """Model body ids of those ``names`` the peer's model has, and their positions in ``names``."""
+        ids, kept = [], []
+        for i, n in enumerate(names):
+            b = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
+            if b >= 0:
+                ids.append(b)
+                kept.append(i)
+        return np.array(ids, dtype=int), kept
+
+    def describe(self) -> dict:
+        return {"peer": self.name, "source": self.source, "physics_dt": self.physics_dt, "policy_dt": self.policy_dt,
+                "reference_dt": self.reference_dt}
+
+
+def _check_rates(peer: Peer, library: MotionLibrary) -> None:
+    if abs(1.0 / library.fps - peer.reference_dt) > 1e-9:
+        raise ValueError(f"peer {peer.name!r} reads a reference every {peer.reference_dt} s; the library is at {library.fps} fps")
+    for a, b, what in ((peer.policy_dt, peer.physics_dt, "policy period / physics step"), (peer.reference_dt, peer.policy_dt, "reference period / policy period")):
+        if abs(a / b - round(a / b)) > 1e-6 or round(a / b) < 1:
+            raise ValueError(f"peer {peer.name!r}: {what} = {a / b} is not a whole number")
+    if abs(peer.model.opt.timestep - peer.physics_dt) > 1e-12:
+        raise ValueError(f"peer {peer.name!r}: model timestep {peer.model.opt.timestep} differs from its physics dt {peer.physics_dt}")
+
+
+def _unstable(data: mujoco.MjData) -> bool:
+    """MuJoCo reset the state silently (bad accelerations) or the state is not finite."""
+    return bool(data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0) or not np.isfinite(data.qpos).all()
+
+
+@torch.no_grad()
+def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], seed: int, noise_level: float, progress: bool) -> list[dict]:
+    """Roll one batch of segments (one MjData each) and return per-episode metric sums and counts,
+    the same fields as :func:`rgmt.evaluation.rollout._roll_batch` writes."""
+    from rgmt.transforms import CommandNoise
+
+    n = len(segs)
+    model = peer.model
+    clip = torch.tensor([s.clip for s in segs], device=library.device)
+    start = torch.tensor([s.start for s in segs], device=library.device)
+    steps = np.array([s.steps for s in segs])
+    ids, kept = peer.body_ids(library.body_names)
+    names = [library.body_names[i] for i in kept]
+    kp = [names.index(b) for b in g1.KEYPOINT_BODIES]
+    root = names.index(g1.ROOT_BODY)
+    noise = CommandNoise(noise_level, seed=seed) if noise_level else None
+
+    datas = [mujoco.MjData(model) for _ in range(n)]
+    qpos, qvel = peer.start_state(ReferenceFrames.gather(library, clip, start))
+    for d, qp, qv in zip(datas, qpos, qvel):
+        d.qpos[:], d.qvel[:] = qp, qv
+        mujoco.mj_forward(model, d)
+    peer.reset(n)
+
+    def positions(frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        bp = torch.from_numpy(np.stack([d.xpos[ids] for d in datas]))
+        rp = library.get(clip, frame, keys=("body_pos_w",))["body_pos_w"][:, kept].to("cpu", torch.float64)
+        return bp, rp
+
+    alive = np.ones(n, dtype=bool)
+    success = np.ones(n, dtype=bool)
+    errors = metrics.SegmentErrors(*positions(start), kp, root)
+    horizon = int(steps.max())
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=horizon, desc=f"{peer.name} seed {seed} ({n} segments)", leave=False)
+    try:
+        for t in range(horizon):
+            active = alive & (t < steps)
+            rows = np.flatnonzero(active)
+            if rows.size == 0:
+                break
+            idx = torch.from_numpy(rows).to(library.device)
+            ref = ReferenceFrames.gather(library, clip[idx], start[idx] + t, noise)
+            ref_obs = peer.reference_observation(ref)
+            for _ in range(peer.policy_per_reference):
+                qp = np.stack([datas[i].qpos for i in rows])
+                qv = np.stack([datas[i].qvel for i in rows])
+                ctrl = peer.act(rows, qp, qv, ref_obs)
+                # one C call per env and policy period: each env is the peer's own continuous simulation
+                # (mujoco.rollout would restart every period from a state without the solver's warm start)
+                for j, i in enumerate(rows):
+                    peer.physics(datas[i], ctrl[j])
+            broken = np.zeros(n, dtype=bool)
+            for i in rows:
+                broken[i] = _unstable(datas[i])
+                mujoco.mj_kinematics(model, datas[i])  # body poses of the state reached, not of the last step's start
+            bp, rp = positions(start + t + 1)
+            root_now = torch.from_numpy(np.stack([d.qpos[:3] for d in datas]))
+            ref_root = library.get(clip, start + t + 1, keys=("root_pos",))["root_pos"].to("cpu", torch.float64)
+            fallen = fell(root_now, ref_root).numpy() | broken
+            in_seg = t < steps
+            success &= ~(fallen & alive & in_seg)
+            alive &= ~fallen
+            errors.add(bp, rp, torch.from_numpy(alive & in_seg))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return errors.rows(segs, seed, success)
+
+
+def evaluate_peer(
+    peer: Peer,
+    library: MotionLibrary,
+    config: EvaluationConfig | None = None,
+    subsets: list[str] | None = None,
+    **overrides,
+) -> EvaluationResult:
+    """Roll ``peer`` over every clip of ``library`` with the protocol of :func:`rgmt.evaluation.evaluate`.
+
+    ``config.command_noise_level`` (None = 0) corrupts the reference command as in rgmt's
+    evaluation; ``observation_noise_level`` and ``noisy_pd_anchor`` do not apply to peers and
+    are recorded as such in ``meta``.
+    """
+    cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise TypeError(f"unknown evaluation option {k!r}")
+        setattr(cfg, k, v)
+    if subsets is not None and len(subsets) != library.num_clips:
+        raise ValueError(f"{len(subsets)} subset names for {library.num_clips} clips")
+    _check_rates(peer, library)
+    ids, kept = peer.body_ids(library.body_names)
+    missing_kp = [b for b in g1.KEYPOINT_BODIES if b not in [library.body_names[i] for i in kept]]
+    if missing_kp:
+        raise ValueError(f"peer {peer.name!r} ({peer.source}): its model lacks the keypoint bodies {missing_kp}")
+    unmatched = [b for i, b in enumerate(library.body_names) if i not in kept]
+    level = float(cfg.command_noise_level or 0.0)
+    chosen = chosen_clips(library, cfg)
+    segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip, chosen)
+    episodes: list[dict] = []
+    first: list[dict] | None = None
+    for seed in cfg.seeds:
+        if level == 0.0 and first is not None:  # deterministic: the same rollouts for every seed
+            episodes += [dict(e, seed=int(seed)) for e in first]
+            continue
+        rows: list[dict] = []
+        for i in range(0, len(segs), cfg.max_envs):
+            rows += _roll_peer_batch(peer, library, segs[i : i + cfg.max_envs], int(seed), level, cfg.progress)
+        first = first if first is not None else rows
+        episodes += rows
+    result = summarise(episodes, library, chosen, cfg.seeds, subsets)
+    result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": None, "command_noise_level": level,
+                   "noisy_pd_anchor": None, "fps": library.fps, "segments": len(segs), **peer.describe(),
+                   "bodies_compared": len(kept), "bodies_not_in_peer_model": unmatched}
+    return result
