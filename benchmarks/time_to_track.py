@@ -9,7 +9,9 @@ and nothing else changes (no checkpoint, no episode restart). After training, ea
 evaluated with the final evaluation's protocol (``Trainer.final_evaluation``: the training clips,
 whole clips from frame 0, ``--run.eval_seeds`` seeds), so evaluation time is not counted as
 training time. Writes ``OUT/curve.csv`` (iteration, train minutes, success, survival, MPJPE, and
-the zero-residual policy's numbers) and ``OUT/curve.png``.
+the zero-residual policy's numbers) and ``OUT/curve.png``. On a shared or loaded machine the
+minutes are not the quiet machine's: plot against ``--x iteration`` and multiply by the seconds
+per iteration of ``benchmarks/train_throughput.py`` measured on a quiet machine.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def read_curve(path: Path) -> list[dict]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def plot(curves: dict[str, list[dict]], out: Path) -> Path:
+def plot(curves: dict[str, list[dict]], out: Path, x: str = "train_min") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,13 +80,13 @@ def plot(curves: dict[str, list[dict]], out: Path) -> Path:
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     for (label, rows), color in zip(curves.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
-        t = [r["train_min"] for r in rows]
+        t = [r[x] for r in rows]
         for ax, key, scale in zip(axes, ("success", "survival", "mpjpe_mm"), (100, 100, 1)):
             ax.plot(t, [scale * r[key] for r in rows], "o-", color=color, label=label, ms=3)
             ax.axhline(scale * rows[0]["zero_" + key], color=color, ls=":", lw=1)
     for ax, title in zip(axes, ("success (%)", "survival (%)", "E_MPJPE (mm, frames before a fall)")):
         ax.set_title(title)
-        ax.set_xlabel("training wall-clock (min)")
+        ax.set_xlabel("training wall-clock (min)" if x == "train_min" else "PPO iterations")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("time to track (dotted: zero-residual policy)", fontsize=10)
@@ -100,9 +102,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--eval-every", type=int, default=25, help="iterations between snapshots")
     p.add_argument("--out", required=True, help="output folder (training) or PNG path (--plot)")
     p.add_argument("--plot", nargs="+", metavar="CSV", help="only plot these curve.csv files (label: their folder)")
+    p.add_argument("--x", choices=("train_min", "iteration"), default="train_min",
+                   help="x axis of the plot (iterations compare runs made on a loaded machine)")
     args, rest = p.parse_known_args(argv)
     if args.plot:
-        print(plot({Path(c).parent.name: read_curve(Path(c)) for c in args.plot}, Path(args.out)))
+        print(plot({Path(c).parent.name: read_curve(Path(c)) for c in args.plot}, Path(args.out), args.x))
         return
     out = Path(args.out)
     defaults = TrainConfig()  # train_full's choices: causal transformer, cross-attention, fall recovery

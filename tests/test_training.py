@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, CurriculumConfig, PPOConfig, gaussian_kl
+from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, CurriculumConfig, FallRecoveryCurriculum, PPOConfig, gaussian_kl
 from rgmt.training import Trainer, TrainConfig, parse_config
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -87,12 +87,18 @@ def test_gaussian_kl():
     assert gaussian_kl(loc, scale, loc + 1, scale).item() == pytest.approx(1.5)
 
 
-def test_assist_anneal_reaches_its_final_value():
-    class Env:
-        scale = None
+class _CurriculumEnv:
+    scale = recovery = None
 
-        def set_assist_scale(self, s):
-            self.scale = s
+    def set_assist_scale(self, s):
+        self.scale = s
+
+    def set_recovery_scale(self, s):
+        self.recovery = s
+
+
+def test_assist_anneal_reaches_its_final_value():
+    Env = _CurriculumEnv
 
     env = Env()
     cur = AssistForceCurriculum(CurriculumConfig(assist_start=1.0, assist_end=0.01, assist_end_progress=0.8))
@@ -104,6 +110,28 @@ def test_assist_anneal_reaches_its_final_value():
     assert env.scale == pytest.approx(0.01)
     cur.update(1.0, env)
     assert env.scale == pytest.approx(0.01)
+    assert env.recovery == 1.0  # the paper's default: recovery starts at full probability throughout
+
+
+def test_recovery_starts_phase_in_and_reach_the_paper_probability():
+    env = _CurriculumEnv()
+    cur = FallRecoveryCurriculum(CurriculumConfig(recovery_start_progress=0.3, recovery_full_progress=0.8))
+    seen = [cur.update(p, env)["curriculum/recovery_scale"] for p in (0.0, 0.3, 0.55, 0.8, 1.0)]
+    assert seen == pytest.approx([0.0, 0.0, 0.5, 1.0, 1.0])
+    # the env draws recovery starts with probability p * scale: none at 0, the paper's share at 1
+    from rgmt.envs import G1TrackingEnv, G1TrackingEnvConfig
+
+    cfg = G1TrackingEnvConfig()
+    cfg.fall_recovery.probability = 0.5
+    g1env = G1TrackingEnv(None, num_envs=64, config=cfg, seed=0)
+    g1env.set_recovery_scale(0.0)
+    assert not g1env.reset()["is_recovery"].any()
+    g1env.set_recovery_scale(1.0)
+    share = g1env.reset()["is_recovery"].float().mean()
+    assert 0.3 < float(share) < 0.7
+    with pytest.raises(ValueError, match="recovery scale"):
+        g1env.set_recovery_scale(1.5)
+    g1env.close()
 
 
 def test_config_overrides_reach_the_components(tmp_path):

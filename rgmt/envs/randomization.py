@@ -31,15 +31,16 @@ class DomainRandomizer:
         self.drawn: dict[str, np.ndarray] = {}
 
     def randomize_models(self, generator: torch.Generator) -> dict[str, np.ndarray]:
-        """Draw per-world parameters and hand them to the backend (call once, before any reset)."""
+        """Draw per-world parameters on the generator's device (the env's) and hand them to the
+        backend (call once, before any reset)."""
         cfg, n = self.cfg, self.sim.num_envs
         nb, nu = self.sim.model.nbody, self.sim.model.nu
 
         def u(lo, hi, *shape):
-            return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64)
+            return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64, device=generator.device)
 
         params = ModelRandomization(
-            geom_ids=torch.as_tensor(self.foot_geoms, dtype=torch.long),
+            geom_ids=torch.as_tensor(self.foot_geoms, dtype=torch.long, device=generator.device),
             foot_friction=u(*cfg.foot_friction, n),
             com_body=int(self.torso),
             com_offset=torch.stack([u(-b, b, n) for b in cfg.torso_com_offset], dim=-1),
@@ -48,9 +49,9 @@ class DomainRandomizer:
             kd_scale=u(*cfg.kd_scale, n, nu),
         )
         self.sim.randomize_model(params)
-        self.drawn = {"foot_friction": params.foot_friction.numpy(), "torso_com_offset": params.com_offset.numpy(),
-                      "mass_scale": params.mass_scale.numpy(), "kp_scale": params.kp_scale.numpy(),
-                      "kd_scale": params.kd_scale.numpy()}
+        self.drawn = {k: getattr(params, f).cpu().numpy() for k, f in (
+            ("foot_friction", "foot_friction"), ("torso_com_offset", "com_offset"), ("mass_scale", "mass_scale"),
+            ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"))}
         return self.drawn
 
     def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:

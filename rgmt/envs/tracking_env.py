@@ -105,7 +105,7 @@ class G1TrackingEnv(EnvBase):
         )
         self.randomizer = DomainRandomizer(dr, self.sim, self.step_dt, dev) if dr.enabled else None
         if self.randomizer is not None:
-            self.randomizer.randomize_models(torch.Generator().manual_seed(0 if seed is None else int(seed)))
+            self.randomizer.randomize_models(torch.Generator(device=dev).manual_seed(0 if seed is None else int(seed)))
 
         # --- indices and constants
         self._kp_model = torch.as_tensor([g1.BODY_NAMES.index(b) for b in g1.KEYPOINT_BODIES], device=dev)
@@ -139,6 +139,7 @@ class G1TrackingEnv(EnvBase):
         self.recovery_steps = z(n, dtype=torch.long)
         self.assist_magnitude = z(n)
         self.assist_scale = 1.0  # set by the curriculum (trainer) from training progress
+        self.recovery_scale = 1.0  # factor on the fall-recovery probability (curriculum)
         self.sampler = (
             AdaptiveStartSampler(lib, cfg.reset.adaptive_bin_s, cfg.reset.adaptive_uniform_ratio, cfg.reset.adaptive_alpha,
                                  cfg.reset.adaptive_kernel, cfg.reset.adaptive_kernel_decay)
@@ -270,9 +271,10 @@ class G1TrackingEnv(EnvBase):
         # --- fall recovery: some envs start from a randomised unstable state instead
         fr = cfg.fall_recovery
         rec = torch.zeros(k, dtype=torch.bool, device=self.device)
-        if fr.enabled and fr.probability > 0:
-            rec = torch.rand(k, device=self.device, generator=self._rng) < fr.probability
-        m = int(rec.sum()) if fr.enabled and fr.probability > 0 else 0  # the reset's one host read
+        p_rec = fr.probability * self.recovery_scale
+        if fr.enabled and p_rec > 0:
+            rec = torch.rand(k, device=self.device, generator=self._rng) < p_rec
+        m = int(rec.sum()) if fr.enabled and p_rec > 0 else 0  # the reset's one host read
         if m:
             tilt = self._uniform((m, 2), fr.max_tilt)
             yaw = quat_yaw(root_ref_quat[rec]) + self._uniform((m,), math.pi)
@@ -444,6 +446,12 @@ class G1TrackingEnv(EnvBase):
     def set_assist_scale(self, scale: float) -> None:
         """Anneal factor of the fall-recovery assist force (1 at the start of training → ~0)."""
         self.assist_scale = float(scale)
+
+    def set_recovery_scale(self, scale: float) -> None:
+        """Factor on ``FallRecoveryConfig.probability`` for the coming resets (curriculum; 1 = the paper's)."""
+        if not 0.0 <= scale <= 1.0:
+            raise ValueError(f"recovery scale must be in [0, 1], got {scale}")
+        self.recovery_scale = float(scale)
 
     def config_dict(self) -> dict:
         return asdict(self.config)

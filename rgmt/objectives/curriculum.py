@@ -11,6 +11,11 @@ class CurriculumConfig:
     assist_start: float = 1.0
     assist_end: float = 0.0
     assist_end_progress: float = 0.8  # reached at 80 % of training, then held
+    # Share of the configured fall-recovery probability (FallRecoveryConfig.probability) in use:
+    # 0 until recovery_start_progress, then linear to 1 at recovery_full_progress. The defaults
+    # (0, 0) are the paper's: recovery starts at the full probability from the first iteration.
+    recovery_start_progress: float = 0.0
+    recovery_full_progress: float = 0.0
 
 
 def linear_anneal(progress: float, start: float, end: float, end_progress: float) -> float:
@@ -18,21 +23,43 @@ def linear_anneal(progress: float, start: float, end: float, end_progress: float
     return start + (end - start) * t
 
 
-class AssistForceCurriculum:
-    """Anneals ``env.set_assist_scale`` (the factor on the U[0, 200] N upward assist force)."""
+def linear_ramp(progress: float, start_progress: float, full_progress: float) -> float:
+    """0 before ``start_progress``, 1 from ``full_progress``, linear between."""
+    if progress >= full_progress:
+        return 1.0
+    if progress < start_progress:
+        return 0.0
+    return (progress - start_progress) / max(full_progress - start_progress, 1e-9)
+
+
+class FallRecoveryCurriculum:
+    """Anneals the upward assist force (``env.set_assist_scale``, the factor on U[0, 200] N) and
+    phases in fall-recovery starts (``env.set_recovery_scale``, the factor on their probability).
+
+    Why the phase-in exists: a recovery episode lasts its whole 3 s window while an early tracking
+    episode falls within ~0.6 s, so at the paper's 15 % of resets recovery episodes take ~37 % of
+    a small run's samples (measured with the cpu preset) before the policy can track at all.
+    """
 
     def __init__(self, cfg: CurriculumConfig | None = None):
         self.cfg = cfg or CurriculumConfig()
         self.scale = self.cfg.assist_start
+        self.recovery_scale = linear_ramp(0.0, self.cfg.recovery_start_progress, self.cfg.recovery_full_progress)
 
     def update(self, progress: float, env) -> dict[str, float]:
         c = self.cfg
         self.scale = linear_anneal(progress, c.assist_start, c.assist_end, c.assist_end_progress)
+        self.recovery_scale = linear_ramp(progress, c.recovery_start_progress, c.recovery_full_progress)
         env.set_assist_scale(self.scale)
-        return {"curriculum/assist_scale": self.scale}
+        env.set_recovery_scale(self.recovery_scale)
+        return {"curriculum/assist_scale": self.scale, "curriculum/recovery_scale": self.recovery_scale}
 
     def state_dict(self) -> dict:
-        return {"scale": self.scale, "config": asdict(self.cfg)}
+        return {"scale": self.scale, "recovery_scale": self.recovery_scale, "config": asdict(self.cfg)}
 
     def load_state_dict(self, state: dict) -> None:
         self.scale = float(state["scale"])
+        self.recovery_scale = float(state.get("recovery_scale", 1.0))
+
+
+AssistForceCurriculum = FallRecoveryCurriculum  # the name before recovery starts were phased in

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from rgmt.envs.tracking_env import REWARD_TERMS, make_library
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
-from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, make_ppo_loss
+from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
 from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig
 from rgmt.training.distributed import StopRequest
@@ -83,7 +83,7 @@ class Trainer:
         self.params = list(self.loss.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.ppo.lr)
         self.lr_schedule = AdaptiveKLSchedule(self.optimizer, cfg.ppo)
-        self.curriculum = AssistForceCurriculum(cfg.curriculum)
+        self.curriculum = FallRecoveryCurriculum(cfg.curriculum)
         self.frames_per_batch = run.num_envs * cfg.ppo.steps_per_env
         devices = (dict(env_device=self.env_device, storing_device=self.env_device) if self.placement.split
                    else dict(device=self.device))  # split: CrossDevicePolicy moves the policy's keys, to_learner the batch
