@@ -22,12 +22,7 @@ import csv
 import sys
 from pathlib import Path
 
-import torch
-
 from rgmt.training import Trainer, TrainConfig, parse_config
-
-FIELDS = ("iteration", "train_min", "success", "survival", "mpjpe_mm")
-
 
 class SnapshotTrainer(Trainer):
     """The recipe's trainer, keeping the actor's weights every ``every`` iterations."""

@@ -6,7 +6,6 @@ env only gathers (DESIGN.md, performance principles).
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 
 import torch

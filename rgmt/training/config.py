@@ -101,17 +101,36 @@ def preset_cpu(cfg: TrainConfig) -> None:
     """The default: about 15 minutes on 2 CPU cores with the bundled clips.
 
     The paper's architecture at half width (n_embd 64; the learner's forward/backward pass is what
-    limits a CPU run: ~4 s of 6 per iteration at full width), 256 envs, 200 iterations (~4.3 s
-    each on 2 cores, ~15 min), 3 PPO
-    epochs instead of 5, and an initial action std of 0.3 instead of BeyondMimic's 1.0: with std 1
-    the action-rate penalty (-0.1 |a_t - a_t-1|^2, ~ -5.8 per step at std 1) outweighs the whole
-    tracking reward (at most +5), the per-step reward is negative and, at this sample budget, PPO
-    learns to end episodes sooner (measured: episode length 50 -> 29 steps over 80 iterations).
+    limits a CPU run), 256 envs, 200 iterations, 3 PPO epochs instead of 5, and an initial action
+    std of 0.3 instead of BeyondMimic's 1.0: with std 1 the action-rate penalty (-0.1 |a_t -
+    a_t-1|^2, ~ -5.8 per step at std 1) outweighs the whole tracking reward (at most +5), the
+    per-step reward is negative and, at this sample budget, PPO learns to end episodes sooner
+    (measured: episode length 50 -> 29 steps over 80 iterations).
+
+    Two settings make it learn faster at 6,144 samples per iteration (measured with
+    ``benchmarks/time_to_track.py``, 200 iterations, bundled clips, the final evaluation's
+    protocol; success / survival / MPJPE against the zero-residual policy's 0 % / 17.9 % / 54.4 mm):
+
+    * ``ppo.target_kl`` 0.05 instead of 0.01. The KL of a Gaussian policy grows as 1/std^2 for the
+      same change of its mean, so at std 0.3 the paper's 0.01 allows ~1/11 of the mean step it
+      allows at BeyondMimic's std 1; the adaptive schedule then held the lr near 1e-4. 0.01:
+      0 % / 34.1 % / 55.9 mm; 0.05: 7.1 % / 48.9 % / 57.4 mm (lr ~4-6e-4); 0.1: 28.6 % success at
+      150 iterations but 0 % / 28.0 % at 200 (unstable).
+    * ``env.fall_recovery.probability`` 0.05 instead of the paper's 0.15. A recovery episode lasts
+      its 3 s window while an early tracking episode falls within ~0.6 s, so at 15 % of resets
+      recovery episodes took 37 % of all samples (recovered in 2 % of cases) before the policy could
+      track at all. With target_kl 0.05: 0.15 gives 7.1 % / 48.9 % / 57.4 mm; 0.05 gives 50.0 % /
+      79.3 % / 48.9 mm; phasing 0.15 in from 30 % to 80 % of training
+      (``--curriculum.recovery_start_progress 0.3 --curriculum.recovery_full_progress 0.8``)
+      35.7 % / 65.4 % / 51.9 mm; no fall recovery at all (the ablation recipe) 64.3 % / 82.7 % /
+      43.1 mm. The ``paper`` preset keeps 0.15.
     """
     cfg.run.num_envs = 256
     cfg.run.iterations = 200
     cfg.run.checkpoint_every = 100
     cfg.ppo.epochs = 3
+    cfg.ppo.target_kl = 0.05
+    cfg.env.fall_recovery.probability = 0.05
     cfg.model.init_log_std = -1.2  # std 0.30
     m = cfg.model
     m.n_embd = 64
