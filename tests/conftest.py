@@ -20,14 +20,12 @@ def shared_motions() -> Path:
 @pytest.fixture(scope="session")
 def smoke_checkpoint(tmp_path_factory) -> Path:
     """A real (tiny) training checkpoint: two smoke-preset iterations of train_full."""
-    import importlib.util
 
     from rgmt.training import Trainer, parse_config
 
-    recipe = Path(__file__).resolve().parents[1] / "recipes" / "train_full.py"
-    spec = importlib.util.spec_from_file_location("train_full_recipe", recipe)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from tests.scripts import RECIPES, load_script
+
+    mod = load_script(RECIPES / "train_full.py", "train_full_recipe")
     run_dir = tmp_path_factory.mktemp("smoke_run")
     argv = ["--preset", "smoke", "--run-dir", str(run_dir), "--run.logger", "none", "--run.progress", "false", "--run.evaluate", "false"]
     cfg, _ = parse_config(argv, mod.defaults())

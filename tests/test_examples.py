@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pytest
 import torch
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+from tests.scripts import EXAMPLES, load_script
 
 
 def load(name: str):
-    spec = importlib.util.spec_from_file_location(f"rgmt_example_{name}", EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(EXAMPLES / f"{name}.py", f"rgmt_example_{name}")
 
 
 TINY = ["--num-envs", "4", "--iterations", "2", "--epochs", "1", "--minibatches", "2"]

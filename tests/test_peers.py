@@ -9,7 +9,6 @@ Tests that run TWIST2 itself need its files (``$RGMT_PEERS_DIR/twist2`` or
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -27,9 +26,9 @@ from rgmt.motion.clip import RawMotion
 from rgmt.motion.library import MotionLibrary
 from rgmt.motion.preprocess import build_clip
 from rgmt.robot import g1
+from tests.scripts import RECIPES, load_script
 
 TWIST2_DIR = default_peer_dir("twist2")
-RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 
 
 @pytest.fixture(scope="module")
@@ -346,10 +345,7 @@ def test_noise_sweep_carries_a_peer_curve(twist2):
 
 
 def _recipe(name: str):
-    spec = importlib.util.spec_from_file_location(f"recipe_{name}", RECIPES / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(RECIPES / f"{name}.py", f"recipe_{name}")
 
 
 def test_evaluate_recipe_with_a_peer(twist2, tmp_path, capsys):

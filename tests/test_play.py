@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import importlib.util
-from pathlib import Path
 
 import mujoco
 import pytest
@@ -13,18 +11,16 @@ from rgmt.evaluation import ZeroResidualPolicy
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.motion import MotionLibrary
 from rgmt.viz import render as viz
+from tests.scripts import RECIPES, load_script
 from tests.test_env import stand_clip
 
-RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "play.py"
+RECIPE = RECIPES / "play.py"
 SPACE, RIGHT, ENTER, KEY_N, KEY_P, KEY_G = 32, 262, 257, 78, 80, 71
 
 
 @pytest.fixture(scope="module")
 def play():
-    spec = importlib.util.spec_from_file_location("rgmt_recipe_play", RECIPE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(RECIPE, "rgmt_recipe_play")
 
 
 @pytest.fixture(scope="module")

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+from tests.scripts import RECIPES, load_script
 
 
 def recipe(name: str):
-    spec = importlib.util.spec_from_file_location(f"recipe_{name}", RECIPES / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(RECIPES / f"{name}.py", f"recipe_{name}")
 
 
 def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):

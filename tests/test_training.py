@@ -1,24 +1,19 @@
 """Training: recipes run end to end, exact resume, adaptive lr, curriculum, config overrides."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import torch
 
 from rgmt.objectives import AdaptiveKLSchedule, AssistForceCurriculum, CurriculumConfig, FallRecoveryCurriculum, PPOConfig, gaussian_kl
 from rgmt.training import Trainer, TrainConfig, parse_config
+from tests.scripts import RECIPES, load_script
 
-RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 RECIPE_NAMES = ["train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fall_recovery", "train_mlp_baseline"]
 
 
 def recipe_defaults(name: str) -> TrainConfig:
-    spec = importlib.util.spec_from_file_location(name, RECIPES / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.defaults()
+    return load_script(RECIPES / f"{name}.py", name).defaults()
 
 
 def smoke_args(tmp_path, *extra):

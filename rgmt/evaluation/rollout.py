@@ -182,6 +182,20 @@ def _mean_std(values: list[dict], keys=METRICS) -> dict:
     return out
 
 
+def resolve_config(config: EvaluationConfig | None, overrides: dict, library: MotionLibrary,
+                   subsets: list[str] | None) -> EvaluationConfig:
+    """A copy of ``config`` (default :class:`EvaluationConfig`) with ``overrides`` applied, checked
+    against the library (shared by the evaluators of rgmt policies and of peers)."""
+    cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise TypeError(f"unknown evaluation option {k!r}")
+        setattr(cfg, k, v)
+    if subsets is not None and len(subsets) != library.num_clips:
+        raise ValueError(f"{len(subsets)} subset names for {library.num_clips} clips")
+    return cfg
+
+
 def evaluate(
     policy,
     library: MotionLibrary,
@@ -197,13 +211,7 @@ def evaluate(
     ``subsets`` names a subset per clip (see :mod:`rgmt.evaluation.subsets`); ``overrides`` set
     fields of ``config`` (e.g. ``seeds=(0, 1, 2)``, ``segment_s=5.0``).
     """
-    cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
-    for k, v in overrides.items():
-        if not hasattr(cfg, k):
-            raise TypeError(f"unknown evaluation option {k!r}")
-        setattr(cfg, k, v)
-    if subsets is not None and len(subsets) != library.num_clips:
-        raise ValueError(f"{len(subsets)} subset names for {library.num_clips} clips")
+    cfg = resolve_config(config, overrides, library, subsets)
     tcfg = copy.deepcopy(transforms_config)
     if cfg.observation_noise_level is not None:
         tcfg.observation_noise.level = float(cfg.observation_noise_level)

@@ -24,7 +24,6 @@ first seed's rollouts are reused for the others.
 
 from __future__ import annotations
 
-import copy
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -34,7 +33,7 @@ import torch
 
 from rgmt.envs.terminations import fell
 from rgmt.evaluation import metrics
-from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, plan_segments, summarise
+from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, plan_segments, resolve_config, summarise
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 
@@ -243,13 +242,7 @@ def evaluate_peer(
     evaluation; ``observation_noise_level`` and ``noisy_pd_anchor`` do not apply to peers and
     are recorded as such in ``meta``.
     """
-    cfg = copy.deepcopy(config) if config is not None else EvaluationConfig()
-    for k, v in overrides.items():
-        if not hasattr(cfg, k):
-            raise TypeError(f"unknown evaluation option {k!r}")
-        setattr(cfg, k, v)
-    if subsets is not None and len(subsets) != library.num_clips:
-        raise ValueError(f"{len(subsets)} subset names for {library.num_clips} clips")
+    cfg = resolve_config(config, overrides, library, subsets)
     _check_rates(peer, library)
     ids, kept = peer.body_ids(library.body_names)
     missing_kp = [b for b in g1.KEYPOINT_BODIES if b not in [library.body_names[i] for i in kept]]
