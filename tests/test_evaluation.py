@@ -206,3 +206,34 @@ def test_worst_episodes_put_early_falls_first():
     r = EvaluationResult(episodes=[ep(0, 0, True, 100, 90.0), ep(1, 0, False, 80, 20.0), ep(2, 0, False, 10, 30.0),
                                    ep(3, 0, True, 100, 40.0), ep(2, 0, False, 12, 30.0)])  # last: same segment, other seed
     assert [(e["clip_index"], e["frames"]) for e in worst_episodes(r, 4)] == [(2, 10), (1, 80), (0, 100), (3, 100)]
+
+
+def _final_eval(per_clip: dict[str, tuple[float, float]], survival: float = 0.5) -> dict:
+    rows = [dict(clip=c, success=s, mpjpe_mm=e, survival=survival) for c, (s, e) in per_clip.items()]
+    agg = dict(success=sum(r["success"] for r in rows) / len(rows), mpjpe_mm=sum(r["mpjpe_mm"] for r in rows) / len(rows),
+               survival=survival)
+    return {"per_clip": rows, "aggregate": agg}
+
+
+def test_compare_runs_table_rows_columns_and_missing_clips(tmp_path):
+    import json
+
+    from rgmt.evaluation.report import compare_runs, load_run_evaluation
+
+    a = {"trained": _final_eval({"stand": (1.0, 30.0), "squat": (0.5, 55.25)}), "zero_residual": _final_eval({"stand": (0.0, 53.0), "squat": (0.0, 60.4)}, 0.2)}
+    b = {"trained": _final_eval({"stand": (0.0, 40.0)})}
+    for name, doc in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "evaluation.json").write_text(json.dumps(doc))
+    table = compare_runs({"full": load_run_evaluation(tmp_path / "a"), "abl": load_run_evaluation(tmp_path / "b")})
+    lines = table.splitlines()
+    assert lines[0] == "| run | stand | squat | all (survival) |"
+    assert lines[2] == "| full | 100 % / 30.0 | 50 % / 55.2 | 75 % / 42.6 (50.0 %) |"
+    assert lines[3] == "| abl | 0 % / 40.0 | - | 0 % / 40.0 (50.0 %) |"  # a clip the run lacks is '-'
+    assert lines[4].startswith("| zero-residual | 0 % / 53.0 | 0 % / 60.4 |")
+    with pytest.raises(FileNotFoundError, match="evaluation.json"):
+        load_run_evaluation(tmp_path / "missing")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "evaluation.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a final evaluation"):
+        load_run_evaluation(tmp_path / "bad")

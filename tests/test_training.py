@@ -60,6 +60,21 @@ def test_resume_reproduces_the_next_iteration(tmp_path):
         assert dict(map(tuple, again[key]))[3] == dict(map(tuple, full[key]))[3], key
 
 
+def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tmp_path):
+    from rgmt.training import run_recipe
+
+    defaults = recipe_defaults("train_full")
+    run_recipe(defaults, smoke_args(tmp_path / "a", "--run.iterations", "2", "--run.evaluate", "false"))
+    last = str(tmp_path / "a" / "checkpoints" / "last.pt")
+    summary = run_recipe(defaults, ["--resume", last, "--run.iterations", "3", "--run-dir", str(tmp_path / "b"),
+                                    "--run.evaluate", "false", "--run.progress", "false", "--run.logger", "none"])
+    assert summary["iterations"] == 3  # trained one more iteration instead of stopping at the saved 2
+    saved = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert saved["run"]["iterations"] == 3 and saved["ppo"]["epochs"] == 1  # the smoke run's own config otherwise
+    with pytest.raises(ValueError, match="--ppo.lr"):
+        run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
+
+
 def test_adaptive_lr_moves_the_right_way():
     cfg = PPOConfig(lr=1e-3, target_kl=0.01)
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)

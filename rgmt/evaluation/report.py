@@ -63,3 +63,40 @@ def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None =
     lines = [head1, head2, "-" * len(head2)]
     lines += [f"{n:<{width}} " + " ".join(cell(r, s) for s in names) for n, r in results.items()]
     return "\n".join(lines)
+
+
+def load_run_evaluation(run_dir: str | Path) -> dict:
+    """A training run's final evaluation (``RUN/evaluation.json``, written by ``Trainer.final_evaluation``)."""
+    path = Path(run_dir) / "evaluation.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no final evaluation in this run folder (did the run finish with --run.evaluate true?)")
+    doc = json.loads(path.read_text())
+    if "trained" not in doc or "per_clip" not in doc["trained"]:
+        raise ValueError(f"{path}: not a final evaluation (expected 'trained' with 'per_clip')")
+    return doc
+
+
+def compare_runs(runs: Mapping[str, Mapping], baseline: str = "zero_residual") -> str:
+    """Markdown: one row per run (its trained policy), plus the first run's ``baseline`` policy, and
+    per clip ``success / E_MPJPE``; the last column is the mean over clips. ``runs`` maps a name to
+    a final evaluation (:func:`load_run_evaluation`). Clips missing from a run show ``-``."""
+    rows = {name: doc["trained"] for name, doc in runs.items()}
+    first = next(iter(runs.values()), None)
+    if first is not None and baseline in first:
+        rows[baseline.replace("_", "-")] = first[baseline]
+    clips: list[str] = []
+    for r in rows.values():
+        clips += [c["clip"] for c in r["per_clip"] if c["clip"] not in clips]
+
+    def cell(m: Mapping | None) -> str:
+        if m is None:
+            return "-"
+        return f"{_num(100 * m['success'], '.0f')} % / {_num(m['mpjpe_mm'], '.1f')}"
+
+    lines = ["| run | " + " | ".join(clips) + " | all (survival) |", "|---" * (len(clips) + 2) + "|"]
+    for name, r in rows.items():
+        per = {c["clip"]: c for c in r["per_clip"]}
+        agg = r["aggregate"]
+        lines.append(f"| {name} | " + " | ".join(cell(per.get(c)) for c in clips)
+                     + f" | {cell(agg)} ({_num(100 * agg['survival'], '.1f')} %) |")
+    return "\n".join(lines)

@@ -268,7 +268,7 @@ def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str
     cfg = TrainConfig.from_dict(defaults.to_dict())
     PRESETS[ns.preset](cfg)
     _reapply_recipe_choices(cfg, defaults)
-    apply_overrides(cfg, ns)
+    ns.overridden = apply_overrides(cfg, ns)
     if ns.motions is not None:
         cfg.run.motions = tuple(ns.motions)
     if ns.run_dir is not None:
@@ -278,6 +278,40 @@ def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str
     if ns.env_device is not None:
         cfg.run.env_device = ns.env_device
     return cfg, ns
+
+
+# What a resumed run may change: how long it runs and what it writes, never what it learns.
+RESUMABLE_FIELDS = (
+    "run.iterations", "run.checkpoint_every", "run.logger", "run.wandb_mode", "run.wandb_project", "run.progress",
+    "run.evaluate", "run.eval_seeds", "run.eval_segment_s", "run.eval_max_segments_per_clip", "run.torch_threads",
+    "run.dist_timeout_s",
+)
+
+
+def resume_overrides(cfg: TrainConfig, overridden: list[str]) -> dict[str, Any]:
+    """The flags given with ``--resume`` as ``{path: value}``; a flag that would change what the
+    run learns (``--ppo.lr``, ``--env.*``...) is an error rather than silently ignored."""
+    bad = [p for p in overridden if p not in RESUMABLE_FIELDS]
+    if bad:
+        raise ValueError(f"--resume continues the run with its saved config; these flags cannot change it: "
+                         f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)})")
+    out = {}
+    for path in overridden:
+        obj = cfg
+        *parents, leaf = path.split(".")
+        for name in parents:
+            obj = getattr(obj, name)
+        out[path] = getattr(obj, leaf)
+    return out
+
+
+def apply_resume_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:
+    for path, value in overrides.items():
+        obj = cfg
+        *parents, leaf = path.split(".")
+        for name in parents:
+            obj = getattr(obj, name)
+        setattr(obj, leaf, value)
 
 
 def _reapply_recipe_choices(cfg: TrainConfig, recipe: TrainConfig) -> None:

@@ -32,7 +32,7 @@ from rgmt.envs.tracking_env import REWARD_TERMS, make_library
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
 from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
 from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from rgmt.training.config import TrainConfig
+from rgmt.training.config import TrainConfig, apply_resume_overrides
 from rgmt.training.distributed import StopRequest
 from rgmt.training.distributed import setup as setup_distributed
 from rgmt.training.environment import make_env
@@ -46,10 +46,12 @@ def default_run_dir(name: str) -> Path:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False, run_dir: str | Path | None = None):
+    def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False, run_dir: str | Path | None = None,
+                 overrides: dict | None = None):
         ckpt = load_checkpoint(resume) if resume else None
         if ckpt is not None:
-            cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config
+            cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
+            apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)
         if run_dir:
             cfg.run.run_dir = str(run_dir)  # e.g. resume into another folder
         self.cfg = cfg
