@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -40,3 +43,21 @@ def test_export_then_run_in_plain_mujoco(smoke_checkpoint, tmp_path, capsys):
                                        "--json", str(tmp_path / "s.json")]) == 0
     demo = json.loads((tmp_path / "s.json").read_text())
     assert demo["stats"]["windows"] == 10 and demo["delay_s"] > 0
+
+
+@pytest.mark.slow
+def test_ablations_script_trains_every_recipe_and_compares_them(tmp_path):
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    flags = ["--preset", "smoke", "--run.logger", "none", "--run.eval_segment_s", "0.2"]
+    proc = subprocess.run(["bash", str(root / "benchmarks" / "ablations.sh"), str(tmp_path), *flags],
+                          capture_output=True, text=True, timeout=900, env={**os.environ, "PYTHON": sys.executable})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = (tmp_path / "table.md").read_text().splitlines()
+    names = [row.split("|")[1].strip() for row in table[2:]]
+    assert names == ["train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fall_recovery",
+                     "train_mlp_baseline", "zero-residual"]
+    rerun = subprocess.run(["bash", str(root / "benchmarks" / "ablations.sh"), str(tmp_path), *flags],
+                           capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHON": sys.executable})
+    assert rerun.stdout.count("done before") == 5  # finished runs are kept, not retrained

@@ -75,6 +75,21 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 
 
+def test_kl_target_anneals_only_when_asked_and_moves_the_thresholds():
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+    fixed = AdaptiveKLSchedule(opt, PPOConfig(target_kl=0.05))
+    assert fixed.set_progress(0.9) == 0.05
+    sched = AdaptiveKLSchedule(opt, PPOConfig(lr=1e-3, target_kl=0.05, target_kl_end=0.01, target_kl_anneal_start=0.5))
+    assert sched.set_progress(0.25) == pytest.approx(0.05)  # before the anneal starts
+    assert sched.set_progress(0.75) == pytest.approx(0.03)  # halfway
+    assert sched.set_progress(1.0) == pytest.approx(0.01)
+    sched.step(0.03)  # above 2 x the final target 0.01: the lr shrinks
+    assert sched.lr == pytest.approx(1e-3 / 1.5)
+    sched.set_progress(0.0)
+    sched.step(0.03)  # within [0.025, 0.1] at the initial target: unchanged
+    assert sched.lr == pytest.approx(1e-3 / 1.5)
+
+
 def test_adaptive_lr_moves_the_right_way():
     cfg = PPOConfig(lr=1e-3, target_kl=0.01)
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)

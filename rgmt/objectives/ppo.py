@@ -42,6 +42,10 @@ class PPOConfig:
     # adaptive learning rate on the measured KL (rsl_rl's "adaptive" schedule)
     adaptive_lr: bool = True
     target_kl: float = 0.01
+    # Optional: the KL target moves linearly from target_kl to target_kl_end between this share of
+    # training and its end (smaller steps at the end leave a settled policy to evaluate). None = off.
+    target_kl_end: float | None = None
+    target_kl_anneal_start: float = 0.75
     lr_factor: float = 1.5
     min_lr: float = 1e-5
     max_lr: float = 1e-2
@@ -104,13 +108,24 @@ class AdaptiveKLSchedule:
         self.optimizer = optimizer
         self.cfg = cfg
         self.lr = cfg.lr
+        self.target_kl = cfg.target_kl
+
+    def set_progress(self, progress: float) -> float:
+        """The KL target at this share of training (``PPOConfig.target_kl_end``); returns it."""
+        c = self.cfg
+        if c.target_kl_end is None:
+            self.target_kl = c.target_kl
+        else:
+            t = min(1.0, max(0.0, (progress - c.target_kl_anneal_start) / max(1.0 - c.target_kl_anneal_start, 1e-9)))
+            self.target_kl = c.target_kl + t * (c.target_kl_end - c.target_kl)
+        return self.target_kl
 
     def step(self, kl: float | torch.Tensor) -> float:
         c = self.cfg
         kl = float(kl)
-        if kl > 2.0 * c.target_kl:
+        if kl > 2.0 * self.target_kl:
             self.lr = max(c.min_lr, self.lr / c.lr_factor)
-        elif 0.0 < kl < 0.5 * c.target_kl:
+        elif 0.0 < kl < 0.5 * self.target_kl:
             self.lr = min(c.max_lr, self.lr * c.lr_factor)
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr

@@ -101,21 +101,21 @@ def preset_cpu(cfg: TrainConfig) -> None:
     """The default: about 15 minutes on 2 CPU cores with the bundled clips.
 
     The paper's architecture at half width (n_embd 64; the learner's forward/backward pass is what
-    limits a CPU run), 256 envs, 200 iterations, 3 PPO epochs instead of 5, and an initial action
-    std of 0.3 instead of BeyondMimic's 1.0: with std 1 the action-rate penalty (-0.1 |a_t -
-    a_t-1|^2, ~ -5.8 per step at std 1) outweighs the whole tracking reward (at most +5), the
-    per-step reward is negative and, at this sample budget, PPO learns to end episodes sooner
-    (measured: episode length 50 -> 29 steps over 80 iterations).
+    limits a CPU run), 256 envs, 280 iterations, and an initial action std of 0.3 instead of
+    BeyondMimic's 1.0: with std 1 the action-rate penalty (-0.1 |a_t - a_t-1|^2, ~ -5.8 per step
+    at std 1) outweighs the whole tracking reward (at most +5), the per-step reward is negative
+    and, at this sample budget, PPO learns to end episodes sooner (measured: episode length 50 ->
+    29 steps over 80 iterations).
 
-    Two settings make it learn faster at 6,144 samples per iteration (measured with
-    ``benchmarks/time_to_track.py``, 200 iterations, bundled clips, the final evaluation's
-    protocol; success / survival / MPJPE against the zero-residual policy's 0 % / 17.9 % / 54.4 mm):
+    What makes it learn faster at 6,144 samples per iteration (measured with
+    ``benchmarks/time_to_track.py``, bundled clips, the final evaluation's protocol, 1 torch
+    thread, success / survival / MPJPE; zero-residual policy 0 % / 17.9 % / 54.4 mm):
 
     * ``ppo.target_kl`` 0.05 instead of 0.01. The KL of a Gaussian policy grows as 1/std^2 for the
       same change of its mean, so at std 0.3 the paper's 0.01 allows ~1/11 of the mean step it
-      allows at BeyondMimic's std 1; the adaptive schedule then held the lr near 1e-4. 0.01:
-      0 % / 34.1 % / 55.9 mm; 0.05: 7.1 % / 48.9 % / 57.4 mm (lr ~4-6e-4); 0.1: 28.6 % success at
-      150 iterations but 0 % / 28.0 % at 200 (unstable).
+      allows at BeyondMimic's std 1; the adaptive schedule then held the lr near 1e-4. At 200
+      iterations: 0.01: 0 % / 34.1 % / 55.9 mm; 0.05: 7.1 % / 48.9 % / 57.4 mm (lr ~4-6e-4); 0.1:
+      28.6 % success at 150 iterations but 0 % / 28.0 % at 200 (unstable).
     * ``env.fall_recovery.probability`` 0.05 instead of the paper's 0.15. A recovery episode lasts
       its 3 s window while an early tracking episode falls within ~0.6 s, so at 15 % of resets
       recovery episodes took 37 % of all samples (recovered in 2 % of cases) before the policy could
@@ -124,12 +124,28 @@ def preset_cpu(cfg: TrainConfig) -> None:
       (``--curriculum.recovery_start_progress 0.3 --curriculum.recovery_full_progress 0.8``)
       35.7 % / 65.4 % / 51.9 mm; no fall recovery at all (the ablation recipe) 64.3 % / 82.7 % /
       43.1 mm. The ``paper`` preset keeps 0.15.
+    * ``env.reset.adaptive_sampling`` (BeyondMimic's failure-weighted start bins): at 200
+      iterations 64.3 % / 83.1 % / 43.9 mm (seed 0; squat 0 -> 100 %) and 92.9 % / 96.1 % / 49.1 mm
+      (seed 1) against 50.0 % / 79.3 % / 48.9 mm with uniform starts (seed 0).
+    * ``ppo.epochs`` 2 (BeyondMimic: 5; this preset had 3): a third of each update's time is saved (the update was 1.73 s of
+      a 3.5 s iteration with 3 epochs, ``benchmarks/update_profile.py``) and at 200 iterations 2
+      epochs did as well as 3 (64.3 % / 82.2 % / 57.9 mm vs 50.0 % / 79.3 % / 48.9 mm, uniform
+      starts); an iteration now takes ~2.4 s instead of 3.5 s on 2 quiet cores, so 280 iterations
+      take less time than 200 did.
+
+    Tried and not kept: ``torch.compile`` of the actor (forward+backward 1.06x faster after a 39 s
+    compile); std 0.2 with target KL 0.11 (0 % / 34.9 % / 65.7 mm at 200); 12 steps per env for
+    400 iterations (71.4 % / 84.1 % / 49.2 mm at 400 but 0 % / 21.5 % at 300); annealing the KL
+    target to 0.01 over the last 30 % (``--ppo.target_kl_end``; 21.4 % / 50.8 % / 59.7 mm at 200).
+    At this budget a snapshot's success swings widely from one evaluation to the next (e.g. 20.6 %
+    survival at 150 iterations, 96.1 % at 200 in one run): compare settings on several seeds.
     """
     cfg.run.num_envs = 256
-    cfg.run.iterations = 200
-    cfg.run.checkpoint_every = 100
-    cfg.ppo.epochs = 3
+    cfg.run.iterations = 280
+    cfg.run.checkpoint_every = 140
+    cfg.ppo.epochs = 2
     cfg.ppo.target_kl = 0.05
+    cfg.env.reset.adaptive_sampling = True
     cfg.env.fall_recovery.probability = 0.05
     cfg.model.init_log_std = -1.2  # std 0.30
     m = cfg.model

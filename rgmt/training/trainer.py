@@ -231,7 +231,9 @@ class Trainer:
         stop = StopRequest(multi_rank=self.dist.enabled).__enter__()
         try:
             while self.iteration < total:
-                scalars = self.curriculum.update(self.iteration / max(1, total), self.base_env)
+                progress = self.iteration / max(1, total)
+                scalars = self.curriculum.update(progress, self.base_env)
+                scalars["ppo/target_kl"] = self.lr_schedule.set_progress(progress)
                 t0 = time.perf_counter()
                 batch = to_learner(next(collector_iter), self.placement)
                 t1 = time.perf_counter()
