@@ -21,6 +21,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from rgmt import keys
+from rgmt.objectives.curriculum import linear_ramp
 
 
 @dataclass
@@ -116,7 +117,7 @@ class AdaptiveKLSchedule:
         if c.target_kl_end is None:
             self.target_kl = c.target_kl
         else:
-            t = min(1.0, max(0.0, (progress - c.target_kl_anneal_start) / max(1.0 - c.target_kl_anneal_start, 1e-9)))
+            t = linear_ramp(progress, c.target_kl_anneal_start, 1.0)
             self.target_kl = c.target_kl + t * (c.target_kl_end - c.target_kl)
         return self.target_kl
 

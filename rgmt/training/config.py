@@ -311,23 +311,20 @@ def resume_overrides(cfg: TrainConfig, overridden: list[str]) -> dict[str, Any]:
     if bad:
         raise ValueError(f"--resume continues the run with its saved config; these flags cannot change it: "
                          f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)})")
-    out = {}
-    for path in overridden:
-        obj = cfg
-        *parents, leaf = path.split(".")
-        for name in parents:
-            obj = getattr(obj, name)
-        out[path] = getattr(obj, leaf)
-    return out
+    return {path: getattr(*_owner(cfg, path)) for path in overridden}
 
 
 def apply_resume_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:
     for path, value in overrides.items():
-        obj = cfg
-        *parents, leaf = path.split(".")
-        for name in parents:
-            obj = getattr(obj, name)
-        setattr(obj, leaf, value)
+        setattr(*_owner(cfg, path), value)
+
+
+def _owner(cfg: Any, path: str) -> tuple[Any, str]:
+    """(the section holding a dotted field, the field's name): ``"run.iterations"`` -> (cfg.run, "iterations")."""
+    *parents, leaf = path.split(".")
+    for name in parents:
+        cfg = getattr(cfg, name)
+    return cfg, leaf
 
 
 def _reapply_recipe_choices(cfg: TrainConfig, recipe: TrainConfig) -> None:
