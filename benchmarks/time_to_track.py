@@ -8,7 +8,7 @@ The training run is exactly the recipe's (``recipes/train_full.py`` with the sam
 and nothing else changes (no checkpoint, no episode restart). After training, each snapshot is
 evaluated with the final evaluation's protocol (``Trainer.final_evaluation``: the training clips,
 whole clips from frame 0, ``--run.eval_seeds`` seeds), so evaluation time is not counted as
-training time. Writes ``OUT/curve.csv`` (iteration, train minutes, success, survival, MPJPE, and
+training time. Writes ``OUT/curve.csv`` (iteration, train minutes, success, survival, MPJPE, E_yaw and
 the zero-residual policy's numbers) and ``OUT/curve.png``. On a shared or loaded machine the
 minutes are not the quiet machine's: plot against ``--x iteration`` and multiply by the seconds
 per iteration of ``benchmarks/train_throughput.py`` measured on a quiet machine.
@@ -55,10 +55,10 @@ def evaluate_snapshots(tr: SnapshotTrainer) -> list[dict]:
         agg = evaluate(tr.actor, **kw).aggregate
         row = {"iteration": it, "train_min": seconds / 60.0, "success": agg["success"], "survival": agg["survival"],
                "mpjpe_mm": agg["mpjpe_mm"], "zero_success": zero["success"], "zero_survival": zero["survival"],
-               "zero_mpjpe_mm": zero["mpjpe_mm"]}
+               "zero_mpjpe_mm": zero["mpjpe_mm"], "heading_deg": agg.get("heading_deg", float("nan"))}
         rows.append(row)
         print(f"iter {it:5d}  {row['train_min']:6.1f} min  success {100 * row['success']:5.1f} %  "
-              f"survival {100 * row['survival']:5.1f} %  MPJPE {row['mpjpe_mm']:6.1f} mm", flush=True)
+              f"survival {100 * row['survival']:5.1f} %  MPJPE {row['mpjpe_mm']:6.1f} mm  E_yaw {row['heading_deg']:5.1f}°", flush=True)
     return rows
 
 

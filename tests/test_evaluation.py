@@ -70,6 +70,30 @@ def test_masked_frames_are_left_out():
     assert float(mpkpe(body, ref)) == pytest.approx(1000 / 3, rel=1e-6)
 
 
+def test_heading_error_is_the_wrapped_yaw_difference_in_degrees():
+    from rgmt.evaluation.metrics import SegmentErrors, heading_error
+    from rgmt.math.quaternion import quat_from_euler_xyz
+
+    def q(yaw_deg, pitch=0.0):
+        y = torch.tensor([math.radians(yaw_deg)], dtype=torch.float64)
+        return quat_from_euler_xyz(torch.zeros_like(y), torch.full_like(y, pitch), y)
+
+    assert float(heading_error(q(30.0), q(0.0))) == pytest.approx(30.0, abs=1e-9)
+    assert float(heading_error(q(-170.0), q(170.0))) == pytest.approx(20.0, abs=1e-9)  # wrapped, not 340
+    assert float(heading_error(q(15.0, pitch=0.3), q(15.0))) == pytest.approx(0.0, abs=1e-9)  # tilt is not heading
+    rob = torch.cat([q(10.0), q(50.0)])[:, None]  # [T=2, 1, 4]
+    ref = torch.cat([q(0.0), q(0.0)])[:, None]
+    assert float(heading_error(rob, ref, mask=torch.tensor([[True], [False]]))) == pytest.approx(10.0, abs=1e-9)
+    # per segment in SegmentErrors: counted over the same valid frames as the position errors
+    pos = torch.zeros(2, 3, 3, dtype=torch.float64)
+    e = SegmentErrors(pos, pos, [0, 1], root=0)
+    e.add(pos, pos, torch.tensor([True, True]), torch.cat([q(90.0), q(0.0)]), torch.cat([q(0.0), q(0.0)]))
+    e.add(pos, pos, torch.tensor([True, False]), torch.cat([q(60.0), q(45.0)]), torch.cat([q(0.0), q(0.0)]))
+    rows = e.rows([type("S", (), dict(clip=0, start=0, steps=2))()] * 2, seed=0, success=[True, False])
+    assert rows[0]["heading_deg_sum"] / rows[0]["heading_deg_count"] == pytest.approx(75.0)
+    assert rows[1]["heading_deg_sum"] == pytest.approx(0.0) and rows[1]["heading_deg_count"] == 1
+
+
 def test_fall_criterion_edges():
     ref = torch.tensor([[0.0, 0.0, 0.75]]).expand(5, 3)
     z = torch.tensor([0.75, 0.55 + 1e-4, 0.5499, 0.9501, 0.95 - 1e-4])
@@ -117,6 +141,8 @@ def test_zero_policy_evaluation_is_reproducible(library):
     for c in a.per_clip:
         assert c["success"] == 1.0 and c["survival"] == 1.0  # PD alone stays up for 0.6 s from the reference state
         assert 0 < c["mpjpe_mm"] < 100 and c["frames"] == sum(e["steps"] for e in a.episodes if e["clip"] == c["clip"])
+        assert 0 <= c["heading_deg"] < 10  # neither clip turns; PD from the reference state keeps the heading
+    assert "E_yaw" in a.table()
 
 
 def test_checkpoint_policy_is_rebuilt_and_evaluated(smoke_checkpoint, library):
@@ -231,6 +257,8 @@ def test_compare_runs_table_rows_columns_and_missing_clips(tmp_path):
     assert lines[2] == "| full | 100 % / 30.0 | 50 % / 55.2 | 75 % / 42.6 (50.0 %) |"
     assert lines[3] == "| abl | 0 % / 40.0 | - | 0 % / 40.0 (50.0 %) |"  # a clip the run lacks is '-'
     assert lines[4].startswith("| zero-residual | 0 % / 53.0 | 0 % / 60.4 |")
+    a["trained"]["per_clip"][0]["heading_deg"] = 12.4  # evaluations with E_yaw show it in degrees
+    assert "| 100 % / 30.0 / 12° |" in compare_runs({"full": a})
     with pytest.raises(FileNotFoundError, match="evaluation.json"):
         load_run_evaluation(tmp_path / "missing")
     (tmp_path / "bad").mkdir()

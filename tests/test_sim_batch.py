@@ -107,6 +107,20 @@ def test_settle_without_steps_only_lifts():
     assert torch.equal(new.state.qpos[0], ref.state.qpos[0])
 
 
+def test_thread_count_does_not_change_the_trajectory():
+    """Why --env.num_threads may change on --resume: each world is stepped by one thread alone."""
+    model = g1.load_model()
+    one, two = MujocoBatchBackend(model, 4, num_threads=1), MujocoBatchBackend(model, 4, num_threads=2)
+    q, v = _starts(4)
+    g1_, g2_ = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    for sim in (one, two):
+        sim.set_state(torch.arange(4), q, v)
+    for _ in range(20):
+        one.step(_ctrl(4, g1_))
+        two.step(_ctrl(4, g2_))
+    _assert_same(one, two, "after 20 steps with 1 and 2 threads")
+
+
 def test_partial_reset_touches_only_its_rows():
     sim = MujocoBatchBackend(g1.load_model(), 3, num_threads=2)
     q, v = _starts(3)

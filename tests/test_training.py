@@ -66,11 +66,12 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
     defaults = recipe_defaults("train_full")
     run_recipe(defaults, smoke_args(tmp_path / "a", "--run.iterations", "2", "--run.evaluate", "false"))
     last = str(tmp_path / "a" / "checkpoints" / "last.pt")
-    summary = run_recipe(defaults, ["--resume", last, "--run.iterations", "3", "--run-dir", str(tmp_path / "b"),
+    summary = run_recipe(defaults, ["--resume", last, "--run.iterations", "3", "--run-dir", str(tmp_path / "b"), "--env.num_threads", "1",
                                     "--run.evaluate", "false", "--run.progress", "false", "--run.logger", "none"])
     assert summary["iterations"] == 3  # trained one more iteration instead of stopping at the saved 2
     saved = json.loads((tmp_path / "b" / "config.json").read_text())
     assert saved["run"]["iterations"] == 3 and saved["ppo"]["epochs"] == 1  # the smoke run's own config otherwise
+    assert saved["env"]["num_threads"] == 1
     with pytest.raises(ValueError, match="--ppo.lr"):
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 

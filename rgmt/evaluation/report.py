@@ -78,8 +78,9 @@ def load_run_evaluation(run_dir: str | Path) -> dict:
 
 def compare_runs(runs: Mapping[str, Mapping], baseline: str = "zero_residual") -> str:
     """Markdown: one row per run (its trained policy), plus the first run's ``baseline`` policy, and
-    per clip ``success / E_MPJPE``; the last column is the mean over clips. ``runs`` maps a name to
-    a final evaluation (:func:`load_run_evaluation`). Clips missing from a run show ``-``."""
+    per clip ``success / E_MPJPE`` (and ``/ E_yaw`` in degrees where the evaluation has it); the last
+    column is the mean over clips. ``runs`` maps a name to a final evaluation
+    (:func:`load_run_evaluation`). Clips missing from a run show ``-``."""
     rows = {name: doc["trained"] for name, doc in runs.items()}
     first = next(iter(runs.values()), None)
     if first is not None and baseline in first:
@@ -91,7 +92,8 @@ def compare_runs(runs: Mapping[str, Mapping], baseline: str = "zero_residual") -
     def cell(m: Mapping | None) -> str:
         if m is None:
             return "-"
-        return f"{_num(100 * m['success'], '.0f')} % / {_num(m['mpjpe_mm'], '.1f')}"
+        yaw = f" / {_num(m['heading_deg'], '.0f')}°" if "heading_deg" in m else ""
+        return f"{_num(100 * m['success'], '.0f')} % / {_num(m['mpjpe_mm'], '.1f')}{yaw}"
 
     lines = ["| run | " + " | ".join(clips) + " | all (survival) |", "|---" * (len(clips) + 2) + "|"]
     for name, r in rows.items():

@@ -42,7 +42,7 @@ from rgmt.transforms import TransformsConfig
 
 __all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "summarise", "chosen_clips", "ZeroResidualPolicy"]
 
-METRICS = ("success", "survival", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2")
+METRICS = ("success", "survival", "mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2", "heading_deg")
 _ERRORS = METRICS[2:]
 
 
@@ -97,14 +97,15 @@ class EvaluationResult:
     meta: dict = field(default_factory=dict)
 
     def table(self, title: str = "") -> str:
-        head = f"{'clip':<36} {'subset':<14} {'success':>8} {'survive':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}"
+        head = f"{'clip':<36} {'subset':<14} {'success':>8} {'survive':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7} {'E_yaw°':>7}"
         lines = ([title] if title else []) + [head, "-" * len(head)]
         rows = self.per_clip + [dict(v, clip=f"ALL {k}", subset=f"{v['clips']} clips") for k, v in self.subsets.items()]
         rows.append(dict(self.aggregate, clip="ALL (mean over clips)", subset=f"{len(self.per_clip)} clips"))
         for row in rows:
             lines.append(
                 f"{row['clip'][:36]:<36} {str(row.get('subset', ''))[:14]:<14} {100 * row['success']:>7.1f}% {100 * row['survival']:>7.1f}% "
-                f"{row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} {row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f}"
+                f"{row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} {row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f} "
+                f"{row.get('heading_deg', float('nan')):>7.1f}"
             )
         return "\n".join(lines)
 
@@ -128,13 +129,17 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     success = torch.ones(n, dtype=torch.bool, device=dev)
 
+    root_model = int(model_bodies[root])
+
     def positions():
-        bp = base.sim.state.body_pos_w[:, model_bodies]
-        rp = library.get(base.clip, base.frame, keys=("body_pos_w",))["body_pos_w"].to(dev)
-        return bp, rp
+        """Robot and reference body positions, then robot and reference root quaternions."""
+        state = base.sim.state
+        ref = library.get(base.clip, base.frame, keys=("body_pos_w", "body_quat_w"))
+        return (state.body_pos_w[:, model_bodies], ref["body_pos_w"].to(dev),
+                state.body_quat_w[:, root_model], ref["body_quat_w"][:, root].to(dev))
 
     td = env.reset(reset_clip=clip, reset_frame=start)
-    errors = metrics.SegmentErrors(*positions(), kp, root)
+    errors = metrics.SegmentErrors(*positions()[:2], kp, root)
     horizon = int(steps.max())
     bar = None
     if progress:
@@ -152,7 +157,8 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                 success &= ~(fell & alive & in_seg)
                 alive &= ~fell
                 valid = alive & in_seg
-                errors.add(*positions(), valid)
+                bp, rp, bq, rq = positions()
+                errors.add(bp, rp, valid, bq, rq)
                 td = step_mdp(td)
                 if bar is not None:
                     bar.update(1)

@@ -18,7 +18,7 @@ from rgmt.evaluation.rollout import METRICS, EvaluationConfig, evaluate
 
 PAPER_LEVELS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)  # 0 … 1500 %
 _LABELS = {"success": "success rate (%)", "survival": "segment tracked before a fall (%)", "mpjpe_mm": "E_MPJPE (mm)", "mpkpe_mm": "E_MPKPE (mm)",
-           "vel_mm_per_frame": "E_vel (mm/frame)", "acc_mm_per_frame2": "E_acc (mm/frame²)"}
+           "vel_mm_per_frame": "E_vel (mm/frame)", "acc_mm_per_frame2": "E_acc (mm/frame²)", "heading_deg": "E_yaw (degrees)"}
 
 
 def noise_sweep(policies: Sequence, library, levels: Sequence[float] = PAPER_LEVELS, config: EvaluationConfig | None = None,

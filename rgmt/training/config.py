@@ -301,6 +301,7 @@ RESUMABLE_FIELDS = (
     "run.iterations", "run.checkpoint_every", "run.logger", "run.wandb_mode", "run.wandb_project", "run.progress",
     "run.evaluate", "run.eval_seeds", "run.eval_segment_s", "run.eval_max_segments_per_clip", "run.torch_threads",
     "run.dist_timeout_s",
+    "env.num_threads",  # MuJoCo's batch steps each world alone: any thread count gives the same states (tests/test_sim_batch.py)
 )
 
 

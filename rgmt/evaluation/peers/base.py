@@ -178,14 +178,19 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
         mujoco.mj_forward(model, d)
     peer.reset(n)
 
-    def positions(frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        bp = torch.from_numpy(np.stack([d.xpos[ids] for d in datas]))
-        rp = library.get(clip, frame, keys=("body_pos_w",))["body_pos_w"][:, kept].to("cpu", torch.float64)
-        return bp, rp
+    root_id = int(ids[root])
+
+    def positions(frame: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Robot and reference body positions, then robot and reference root quaternions."""
+        ref = library.get(clip, frame, keys=("body_pos_w", "body_quat_w"))
+        return (torch.from_numpy(np.stack([d.xpos[ids] for d in datas])),
+                ref["body_pos_w"][:, kept].to("cpu", torch.float64),
+                torch.from_numpy(np.stack([d.xquat[root_id] for d in datas])),
+                ref["body_quat_w"][:, kept[root]].to("cpu", torch.float64))
 
     alive = np.ones(n, dtype=bool)
     success = np.ones(n, dtype=bool)
-    errors = metrics.SegmentErrors(*positions(start), kp, root)
+    errors = metrics.SegmentErrors(*positions(start)[:2], kp, root)
     horizon = int(steps.max())
     bar = None
     if progress:
@@ -213,14 +218,14 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
             for i in rows:
                 broken[i] = _unstable(datas[i])
                 mujoco.mj_kinematics(model, datas[i])  # body poses of the state reached, not of the last step's start
-            bp, rp = positions(start + t + 1)
+            bp, rp, bq, rq = positions(start + t + 1)
             root_now = torch.from_numpy(np.stack([d.qpos[:3] for d in datas]))
             ref_root = library.get(clip, start + t + 1, keys=("root_pos",))["root_pos"].to("cpu", torch.float64)
             fallen = fell(root_now, ref_root).numpy() | broken
             in_seg = t < steps
             success &= ~(fallen & alive & in_seg)
             alive &= ~fallen
-            errors.add(bp, rp, torch.from_numpy(alive & in_seg))
+            errors.add(bp, rp, torch.from_numpy(alive & in_seg), bq, rq)
             if bar is not None:
                 bar.update(1)
     finally:
