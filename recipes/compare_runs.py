@@ -1,25 +1,36 @@
-"""Compare finished training runs: per clip success / E_MPJPE (mm) of each run's final evaluation,
-with the zero-residual policy of the first run as the floor, as a Markdown table.
+"""Compare finished training runs and evaluations: per clip success / E_MPJPE (mm) / E_yaw (degrees)
+as a Markdown table. A training run folder gives its trained policy (the first run's zero-residual
+policy is added as the floor); a ``recipes/evaluate.py --out`` folder gives every policy it holds.
 
     python recipes/compare_runs.py runs/train_full-* runs/ablate_selfattn-* [--names full selfattn]
+    python recipes/compare_runs.py runs/train_full-* eval_twist2/
 """
 
 import argparse
 from pathlib import Path
 
-from rgmt.evaluation.report import compare_runs, load_run_evaluation
+from rgmt.evaluation.report import comparison_table, load_evaluations
 
 
 def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="run folders holding evaluation.json")
+    p.add_argument("runs", nargs="+", help="run folders (evaluation.json) or evaluate.py output folders (metrics.json)")
     p.add_argument("--names", nargs="+", default=None, help="row names (default: the folders' names)")
     p.add_argument("--out", default=None, help="also write the table to this file")
     args = p.parse_args(argv)
     names = args.names or [Path(r).name for r in args.runs]
     if len(names) != len(args.runs):
         p.error(f"--names gives {len(names)} names for {len(args.runs)} runs")
-    table = compare_runs({n: load_run_evaluation(r) for n, r in zip(names, args.runs)})
+    rows, floor = {}, None
+    for n, r in zip(names, args.runs):
+        for key, result in load_evaluations(r, n).items():
+            if key == "zero-residual":
+                floor = floor or result  # the first training run's, shown last
+            else:
+                rows[key] = result
+    if floor is not None:
+        rows["zero-residual"] = floor
+    table = comparison_table(rows)
     print(table)
     if args.out:
         Path(args.out).write_text(table + "\n")

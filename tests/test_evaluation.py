@@ -265,3 +265,22 @@ def test_compare_runs_table_rows_columns_and_missing_clips(tmp_path):
     (tmp_path / "bad" / "evaluation.json").write_text("{}")
     with pytest.raises(ValueError, match="not a final evaluation"):
         load_run_evaluation(tmp_path / "bad")
+
+
+def test_compare_runs_recipe_mixes_run_folders_and_evaluate_outputs(tmp_path):
+    import json
+    import runpy
+
+    run = {"trained": _final_eval({"stand": (1.0, 30.0)}), "zero_residual": _final_eval({"stand": (0.0, 53.0)}, 0.2)}
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "evaluation.json").write_text(json.dumps(run))
+    (tmp_path / "ev").mkdir()  # recipes/evaluate.py --out: every policy it evaluated
+    (tmp_path / "ev" / "metrics.json").write_text(json.dumps({"info": {}, "policies": {"twist2": _final_eval({"stand": (1.0, 20.0)}, 1.0)}}))
+    main = runpy.run_path("recipes/compare_runs.py")["main"]
+    table = main([str(tmp_path / "run"), str(tmp_path / "ev"), "--names", "full", "peer"]).splitlines()
+    assert [line.split(" | ")[0] for line in table[2:]] == ["| full", "| peer/twist2", "| zero-residual"]  # the floor last
+    (tmp_path / "ev" / "metrics.json").write_text(json.dumps({"policies": {"x": {}}}))
+    with pytest.raises(ValueError, match="not an evaluation"):
+        main([str(tmp_path / "ev")])
+    with pytest.raises(FileNotFoundError, match="evaluation.json"):
+        main([str(tmp_path / "nothing")])

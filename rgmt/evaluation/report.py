@@ -76,15 +76,39 @@ def load_run_evaluation(run_dir: str | Path) -> dict:
     return doc
 
 
+def load_evaluations(folder: str | Path, name: str | None = None) -> dict[str, dict]:
+    """Named results from a training run folder (``evaluation.json``: the trained policy as
+    ``name``, the zero-residual policy as ``zero-residual``) or from ``recipes/evaluate.py --out``
+    (``metrics.json``: every policy, as ``name/policy``); ``name`` defaults to the folder's name."""
+    folder = Path(folder)
+    name = name or folder.name
+    if (folder / "evaluation.json").is_file() or not (folder / "metrics.json").is_file():
+        doc = load_run_evaluation(folder)
+        out = {name: doc["trained"]}
+        if "zero_residual" in doc:
+            out["zero-residual"] = doc["zero_residual"]
+        return out
+    path = folder / "metrics.json"
+    doc = json.loads(path.read_text())
+    if not isinstance(doc.get("policies"), dict) or not all("per_clip" in r for r in doc["policies"].values()):
+        raise ValueError(f"{path}: not an evaluation (expected 'policies', each with 'per_clip')")
+    return {f"{name}/{policy}": r for policy, r in doc["policies"].items()}
+
+
 def compare_runs(runs: Mapping[str, Mapping], baseline: str = "zero_residual") -> str:
-    """Markdown: one row per run (its trained policy), plus the first run's ``baseline`` policy, and
-    per clip ``success / E_MPJPE`` (and ``/ E_yaw`` in degrees where the evaluation has it); the last
-    column is the mean over clips. ``runs`` maps a name to a final evaluation
-    (:func:`load_run_evaluation`). Clips missing from a run show ``-``."""
+    """Markdown table of training runs' final evaluations (:func:`load_run_evaluation`): one row
+    per run (its trained policy) plus the first run's ``baseline`` policy; see :func:`comparison_table`."""
     rows = {name: doc["trained"] for name, doc in runs.items()}
     first = next(iter(runs.values()), None)
     if first is not None and baseline in first:
         rows[baseline.replace("_", "-")] = first[baseline]
+    return comparison_table(rows)
+
+
+def comparison_table(rows: Mapping[str, Mapping]) -> str:
+    """Markdown: one row per named evaluation result (``per_clip`` and ``aggregate``), per clip
+    ``success / E_MPJPE`` (and ``/ E_yaw`` in degrees where the evaluation has it); the last column
+    is the mean over clips. Clips missing from a result show ``-``."""
     clips: list[str] = []
     for r in rows.values():
         clips += [c["clip"] for c in r["per_clip"] if c["clip"] not in clips]
