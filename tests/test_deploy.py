@@ -91,7 +91,7 @@ def test_runner_reproduces_the_env_evaluation(bundle, library):
     run = run_clip(tracker, load_reference(refs["squat"]), model, steps=steps)
     env = env_result.per_clip[0]
     assert run.success == bool(env["success"])
-    for k in ("mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2"):
+    for k in ("mpjpe_mm", "mpkpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2", "heading_deg"):
         assert getattr(run, k) == pytest.approx(env[k], rel=1e-3, abs=1e-3), k
 
 
@@ -169,3 +169,4 @@ def test_runner_matches_env_where_the_start_is_clamped(bundle, shared_motions, t
     ref = load_reference(lib.export_reference(0, tmp_path / "box.npz"))
     run = run_clip(OnnxTracker(out / "policy.onnx"), ref, steps=env_result.episodes[0]["steps"])
     assert run.mpjpe_mm == pytest.approx(env_result.per_clip[0]["mpjpe_mm"], rel=1e-4)
+    assert run.heading_deg == pytest.approx(env_result.per_clip[0]["heading_deg"], rel=1e-3, abs=1e-4)

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from rgmt.deploy.metadata import PolicyMetadata, read_metadata
-from rgmt.deploy.npmath import projected_gravity, quat_apply_inverse
+from rgmt.deploy.npmath import projected_gravity, quat_apply_inverse, quat_yaw
 from rgmt.deploy.reference import ReferenceClip, load_reference
 
 # A command source: control step k -> (command window [2L+1, 38], mask [2L+1], q_ref [29]).
@@ -91,6 +91,7 @@ class RunResult:
     mpkpe_mm: float
     vel_mm_per_frame: float
     acc_mm_per_frame2: float
+    heading_deg: float
 
 
 class _Metrics:
@@ -98,12 +99,14 @@ class _Metrics:
 
     def __init__(self, root: int, keypoints: np.ndarray):
         self.root, self.kp = root, keypoints
-        self.sums = dict.fromkeys(("mpjpe", "mpkpe", "vel", "acc"), 0.0)
+        self.sums = dict.fromkeys(("mpjpe", "mpkpe", "vel", "acc", "heading"), 0.0)
         self.counts = dict.fromkeys(("pos", "vel", "acc"), 0)
         self.hist: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def add(self, bp: np.ndarray, rp: np.ndarray, count_position: bool = True) -> None:
+    def add(self, bp: np.ndarray, rp: np.ndarray, root_quat: np.ndarray, ref_root_quat: np.ndarray, count_position: bool = True) -> None:
         if count_position:
+            d = float(quat_yaw(root_quat) - quat_yaw(ref_root_quat))
+            self.sums["heading"] += np.degrees(abs((d + np.pi) % (2 * np.pi) - np.pi))
             rel = (bp - bp[self.root]) - (rp - rp[self.root])
             self.sums["mpjpe"] += 1000.0 * np.linalg.norm(rel, axis=-1).mean()
             self.sums["mpkpe"] += 1000.0 * np.linalg.norm(bp[self.kp] - rp[self.kp], axis=-1).mean()
@@ -121,7 +124,7 @@ class _Metrics:
     def result(self) -> dict:
         mean = lambda s, c: self.sums[s] / self.counts[c] if self.counts[c] else float("nan")  # noqa: E731
         return {"mpjpe_mm": mean("mpjpe", "pos"), "mpkpe_mm": mean("mpkpe", "pos"),
-                "vel_mm_per_frame": mean("vel", "vel"), "acc_mm_per_frame2": mean("acc", "acc")}
+                "vel_mm_per_frame": mean("vel", "vel"), "acc_mm_per_frame2": mean("acc", "acc"), "heading_deg": mean("heading", "pos")}
 
 
 def default_model_path() -> Path:
@@ -185,7 +188,7 @@ def run_clip(
     mujoco.mj_forward(model, data)
     tracker.reset()
     metrics = _Metrics(root, kp)
-    metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[f], count_position=False)
+    metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[f], data.xquat[body_ids[root]], reference.root_quat[f], count_position=False)
     fell_at = None
     for k in range(steps):
         window, mask, q_ref = commands(f + k)
@@ -197,7 +200,7 @@ def run_clip(
         if not np.isfinite(data.qpos).all() or abs(data.qpos[2] - reference.root_pos[ref_frame, 2]) > meta.fall_height_threshold:
             fell_at = k
             break
-        metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[ref_frame])
+        metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[ref_frame], data.xquat[body_ids[root]], reference.root_quat[ref_frame])
     return RunResult(clip=reference.name, steps=steps, success=fell_at is None, fell_at_step=fell_at, **metrics.result())
 
 
@@ -213,9 +216,9 @@ def main(argv=None) -> int:
     xml = Path(args.model) if args.model else Path(args.onnx).with_name(tracker.meta.model_file)
     model = mujoco.MjModel.from_xml_path(str(xml if xml.is_file() else default_model_path()))
     results = [run_clip(tracker, load_reference(r), model, steps=args.steps) for r in args.reference]
-    print(f"{'clip':<32} {'steps':>6} {'success':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7}")
+    print(f"{'clip':<32} {'steps':>6} {'success':>8} {'MPJPE':>8} {'MPKPE':>8} {'E_vel':>7} {'E_acc':>7} {'E_yaw°':>7}")
     for r in results:
-        print(f"{r.clip[:32]:<32} {r.steps:>6} {str(r.success):>8} {r.mpjpe_mm:>8.1f} {r.mpkpe_mm:>8.1f} {r.vel_mm_per_frame:>7.2f} {r.acc_mm_per_frame2:>7.2f}")
+        print(f"{r.clip[:32]:<32} {r.steps:>6} {str(r.success):>8} {r.mpjpe_mm:>8.1f} {r.mpkpe_mm:>8.1f} {r.vel_mm_per_frame:>7.2f} {r.acc_mm_per_frame2:>7.2f} {r.heading_deg:>7.1f}")
     if args.json:
         Path(args.json).write_text(json.dumps([asdict(r) for r in results], indent=2))
     return 0

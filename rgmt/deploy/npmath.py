@@ -67,6 +67,12 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t) -> np.ndarray:
     return quat_normalize(w0 * q0 + w1 * q1)
 
 
+def quat_yaw(q: np.ndarray) -> np.ndarray:
+    """Heading angle (rotation about world z) of each quaternion."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def projected_gravity(q: np.ndarray) -> np.ndarray:
     """Gravity direction (0, 0, −1) in the frame of ``q``."""
     g = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=q.dtype), q.shape[:-1] + (3,))
