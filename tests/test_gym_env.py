@@ -259,6 +259,29 @@ def test_vector_env_matches_the_torchrl_env_through_autoresets(short_library):
     envs.close()
 
 
+def test_gymnasium_episode_statistics_count_same_step_autoresets(short_library):
+    """gymnasium's vector RecordEpisodeStatistics reads the env's SAME_STEP autoreset mode: the rows
+    started at frames 40, 45, 30 of the 51-frame clip end after 10, 5, 20 steps, and the episodes
+    that follow start counting at once (no reset step in between)."""
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    envs = RecordEpisodeStatistics(quiet_vector(short_library, 3))
+    envs.reset(seed=5, options={"clip": "short", "frame": [40, 45, 30]})
+    lengths, steps, returns, ended = {}, np.zeros(3, dtype=int), np.zeros(3), 0
+    for _ in range(40):
+        _, reward, terminated, truncated, info = envs.step(np.zeros((3, 29), dtype=np.float32))
+        steps += 1
+        returns += reward
+        for i in np.flatnonzero(terminated | truncated):
+            lengths.setdefault(int(i), int(steps[i]))
+            assert info["episode"]["l"][i] == steps[i]  # every episode, the first and those after autoresets
+            assert info["episode"]["r"][i] == pytest.approx(returns[i], rel=1e-5)
+            steps[i], returns[i], ended = 0, 0.0, ended + 1
+    assert ended > 3  # some rows finished a second episode
+    assert lengths == {1: 5, 0: 10, 2: 20}
+    envs.close()
+
+
 def test_vector_env_disabled_autoreset_and_torch_wrapper(short_library):
     envs = quiet_vector(short_library, 2, autoreset_mode="Disabled")
     assert envs.metadata["autoreset_mode"] == AutoresetMode.DISABLED
