@@ -139,6 +139,17 @@ def preset_cpu(cfg: TrainConfig) -> None:
     target to 0.01 over the last 30 % (``--ppo.target_kl_end``; 21.4 % / 50.8 % / 59.7 mm at 200).
     At this budget a snapshot's success swings widely from one evaluation to the next (e.g. 20.6 %
     survival at 150 iterations, 96.1 % at 200 in one run): compare settings on several seeds.
+
+    Aimed at the heading (E_yaw: the policies do not turn on ``turn_in_place``) and not kept, one
+    seed each at 280 iterations, 1 thread (success / survival / MPJPE / E_yaw; this preset's own
+    1-thread run: 57.1 % / 81.8 % / 63.6 mm): no yaw start noise (``--env.reset.rot_yaw 0
+    --env.reset.ang_vel_yaw 0``) 100 % / 100 % / 57.0 mm / 11.5 deg, still 54 deg on the turn;
+    ``--ppo.entropy_coeff 0.001`` (the std then falls 0.30 -> 0.27 instead of rising to 0.32)
+    78.6 % / 89.3 % / 65.7 mm / 9.8 deg; half the starts uniform instead of 10 %
+    (``--env.reset.adaptive_uniform_ratio 0.5``), seeds 0 / 1 / 2: 85.7 / 85.7 / 57.1 % success,
+    46.3 / 53.4 / 48.9 mm, 5.0 / 14.1 / 3.8 deg. Each policy either falls on turn_in_place while
+    turning (E_yaw 12-16 deg before the fall) or stays up without turning (47-54 deg). Seed 0
+    trained on to 560 iterations still does not turn (49 deg) and ends at 60.4 mm instead of 51.4.
     """
     cfg.run.num_envs = 256
     cfg.run.iterations = 280
