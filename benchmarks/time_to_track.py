@@ -55,7 +55,7 @@ def evaluate_snapshots(tr: SnapshotTrainer) -> list[dict]:
         agg = evaluate(tr.actor, **kw).aggregate
         row = {"iteration": it, "train_min": seconds / 60.0, "success": agg["success"], "survival": agg["survival"],
                "mpjpe_mm": agg["mpjpe_mm"], "zero_success": zero["success"], "zero_survival": zero["survival"],
-               "zero_mpjpe_mm": zero["mpjpe_mm"], "heading_deg": agg.get("heading_deg", float("nan"))}
+               "zero_mpjpe_mm": zero["mpjpe_mm"], "heading_deg": agg["heading_deg"]}
         rows.append(row)
         print(f"iter {it:5d}  {row['train_min']:6.1f} min  success {100 * row['success']:5.1f} %  "
               f"survival {100 * row['survival']:5.1f} %  MPJPE {row['mpjpe_mm']:6.1f} mm  E_yaw {row['heading_deg']:5.1f}°", flush=True)

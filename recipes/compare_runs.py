@@ -9,7 +9,7 @@ policy is added as the floor); a ``recipes/evaluate.py --out`` folder gives ever
 import argparse
 from pathlib import Path
 
-from rgmt.evaluation.report import comparison_table, load_evaluations
+from rgmt.evaluation.report import comparison_table, load_evaluations, with_floor
 
 
 def main(argv=None) -> str:
@@ -21,16 +21,7 @@ def main(argv=None) -> str:
     names = args.names or [Path(r).name for r in args.runs]
     if len(names) != len(args.runs):
         p.error(f"--names gives {len(names)} names for {len(args.runs)} runs")
-    rows, floor = {}, None
-    for n, r in zip(names, args.runs):
-        for key, result in load_evaluations(r, n).items():
-            if key == "zero-residual":
-                floor = floor or result  # the first training run's, shown last
-            else:
-                rows[key] = result
-    if floor is not None:
-        rows["zero-residual"] = floor
-    table = comparison_table(rows)
+    table = comparison_table(with_floor(load_evaluations(r, n) for n, r in zip(names, args.runs)))
     print(table)
     if args.out:
         Path(args.out).write_text(table + "\n")

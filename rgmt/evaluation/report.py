@@ -11,7 +11,7 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import Mapping
+from typing import Iterable, Mapping
 
 from rgmt.evaluation.rollout import METRICS, EvaluationResult
 
@@ -95,14 +95,27 @@ def load_evaluations(folder: str | Path, name: str | None = None) -> dict[str, d
     return {f"{name}/{policy}": r for policy, r in doc["policies"].items()}
 
 
+def with_floor(evaluations: Iterable[Mapping[str, Mapping]], floor: str = "zero-residual") -> dict[str, Mapping]:
+    """Merge named results (each mapping as :func:`load_evaluations` returns) into table rows:
+    every result once, and of the ``floor`` policy only the first, placed last."""
+    rows, first = {}, None
+    for named in evaluations:
+        for key, result in named.items():
+            if key != floor:
+                rows[key] = result
+            elif first is None:
+                first = result
+    if first is not None:
+        rows[floor] = first
+    return rows
+
+
 def compare_runs(runs: Mapping[str, Mapping], baseline: str = "zero_residual") -> str:
     """Markdown table of training runs' final evaluations (:func:`load_run_evaluation`): one row
     per run (its trained policy) plus the first run's ``baseline`` policy; see :func:`comparison_table`."""
-    rows = {name: doc["trained"] for name, doc in runs.items()}
-    first = next(iter(runs.values()), None)
-    if first is not None and baseline in first:
-        rows[baseline.replace("_", "-")] = first[baseline]
-    return comparison_table(rows)
+    floor = baseline.replace("_", "-")
+    named = ({name: doc["trained"], **({floor: doc[baseline]} if baseline in doc else {})} for name, doc in runs.items())
+    return comparison_table(with_floor(named, floor))
 
 
 def comparison_table(rows: Mapping[str, Mapping]) -> str:

@@ -105,7 +105,7 @@ class EvaluationResult:
             lines.append(
                 f"{row['clip'][:36]:<36} {str(row.get('subset', ''))[:14]:<14} {100 * row['success']:>7.1f}% {100 * row['survival']:>7.1f}% "
                 f"{row['mpjpe_mm']:>8.1f} {row['mpkpe_mm']:>8.1f} {row['vel_mm_per_frame']:>7.2f} {row['acc_mm_per_frame2']:>7.2f} "
-                f"{row.get('heading_deg', float('nan')):>7.1f}"
+                f"{row['heading_deg']:>7.1f}"
             )
         return "\n".join(lines)
 
