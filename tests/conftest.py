@@ -17,17 +17,27 @@ def shared_motions() -> Path:
     return SHARED_MOTIONS
 
 
-@pytest.fixture(scope="session")
-def smoke_checkpoint(tmp_path_factory) -> Path:
-    """A real (tiny) training checkpoint: two smoke-preset iterations of train_full."""
-
+def _smoke_run(tmp_path_factory, name: str, *overrides: str) -> Path:
     from rgmt.training import Trainer, parse_config
 
     from tests.scripts import RECIPES, load_script
 
     mod = load_script(RECIPES / "train_full.py", "train_full_recipe")
-    run_dir = tmp_path_factory.mktemp("smoke_run")
-    argv = ["--preset", "smoke", "--run-dir", str(run_dir), "--run.logger", "none", "--run.progress", "false", "--run.evaluate", "false"]
+    run_dir = tmp_path_factory.mktemp(name)
+    argv = ["--preset", "smoke", "--run-dir", str(run_dir), "--run.logger", "none", "--run.progress", "false",
+            "--run.evaluate", "false", *overrides]
     cfg, _ = parse_config(argv, mod.defaults())
     Trainer(cfg, quiet=True).train()
     return run_dir / "checkpoints" / "last.pt"
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint(tmp_path_factory) -> Path:
+    """A real (tiny) training checkpoint: two smoke-preset iterations of train_full."""
+    return _smoke_run(tmp_path_factory, "smoke_run")
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint_orientation(tmp_path_factory) -> Path:
+    """The same, with the actor reading the reference root orientation (heading error)."""
+    return _smoke_run(tmp_path_factory, "smoke_run_orientation", "--transforms.ref_root_orientation", "true")

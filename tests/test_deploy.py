@@ -3,6 +3,7 @@ env's own evaluation, reference files, numpy quaternions, and streaming into the
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -11,6 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+
+from rgmt import keys as K
 
 pytest.importorskip("onnxruntime")
 
@@ -170,3 +173,44 @@ def test_runner_matches_env_where_the_start_is_clamped(bundle, shared_motions, t
     run = run_clip(OnnxTracker(out / "policy.onnx"), ref, steps=env_result.episodes[0]["steps"])
     assert run.mpjpe_mm == pytest.approx(env_result.per_clip[0]["mpjpe_mm"], rel=1e-4)
     assert run.heading_deg == pytest.approx(env_result.per_clip[0]["heading_deg"], rel=1e-3, abs=1e-4)
+
+
+def test_ref_root_orientation_policy_runs_the_same_in_plain_mujoco(smoke_checkpoint_orientation, library, tmp_path):
+    """A policy that reads its heading error: the runner computes the input as the env does, the
+    bundle declares it, and runner and env evaluation agree, offline and streamed."""
+    lp = load_checkpoint_policy(smoke_checkpoint_orientation, library=library)
+    env = make_env(library, 2, lp.config.env, lp.config.transforms)
+    cfg = copy.deepcopy(lp.config.env)
+    cfg.reset.rot_yaw = 0.6
+    noisy = make_env(library, 8, cfg, lp.config.transforms)
+    try:
+        export_policy_bundle(lp.actor, env, tmp_path, {"iteration": lp.iteration})
+        base = noisy.base_env
+        td = base.reset()
+        state = base.sim.state_rows(torch.arange(8))
+        ref_quat = library.get(base.clip, base.frame, keys=["root_quat"])["root_quat"]
+        got = np.stack([OnnxTracker.ref_root_orientation(q, r) for q, r in zip(state.qpos[:, 3:7].double().numpy(), ref_quat.double().numpy())])
+        np.testing.assert_allclose(got, td[K.REF_ROOT_ORIENTATION].numpy(), atol=1e-5)
+        assert np.abs(got[:, 1]).max() > 0.05  # the start yaw noise shows as heading error
+    finally:
+        env.close()
+        noisy.close()
+    meta = read_metadata(tmp_path / "policy.onnx")
+    assert meta.uses_ref_root_orientation and meta.inputs[K.ACTOR_REF_ROOT_ORIENTATION] == ["batch", 6]
+    tracker = OnnxTracker(tmp_path / "policy.onnx")
+    ref_path = library.export_reference("turn_in_place", tmp_path / "turn.npz")
+    ecfg = EvaluationConfig(segment_s=1.0, seeds=(0,), observation_noise_level=0.0, command_noise_level=0.0,
+                            max_segments_per_clip=1, clips=("turn_in_place",))
+    env_result = evaluate(OnnxPolicy(tmp_path / "policy.onnx"), library, lp.config.env, lp.config.transforms, ecfg)
+    run = run_clip(tracker, load_reference(ref_path), steps=env_result.episodes[0]["steps"])
+    for k in ("mpjpe_mm", "mpkpe_mm", "heading_deg"):
+        assert getattr(run, k) == pytest.approx(env_result.per_clip[0][k], rel=1e-3, abs=1e-3), k
+    ref = load_reference(ref_path)
+    L = tracker.meta.window_half_length
+    link = SimulatedLink(ref.root_pos, ref.root_quat, ref.joint_pos, fps=ref.fps)
+    streamed = run_clip(tracker, ref, commands=streamed_commands(link, ReferenceStream(0.02, L, lookahead=L),
+                                                                  delay_s=(L + 1.5) * 0.02), steps=40)
+    assert streamed.mpjpe_mm == pytest.approx(run_clip(tracker, ref, steps=40).mpjpe_mm, rel=0.02)
+    tracker.reset()
+    with pytest.raises(ValueError, match="reads the reference root orientation"):
+        tracker.act(np.zeros(93, np.float32), ref.window(0, L)[0], ref.window(0, L)[1])

@@ -254,3 +254,25 @@ def test_partial_reset_through_the_paper_stack_keeps_other_rows(stand_library):
 def test_cuda_request_without_cuda_is_a_clear_error():
     with pytest.raises(RuntimeError, match="no CUDA device"):
         G1TrackingEnv(None, num_envs=2, device="cuda")
+
+
+
+def test_ref_root_orientation_is_the_heading_error_of_the_start(stand_library):
+    """With yaw start noise only, the reference orientation in the robot root frame is a pure yaw
+    by minus the start offset; turning robot and reference together leaves it unchanged."""
+    from rgmt.envs.observations import ref_root_orientation
+    from rgmt.math.quaternion import quat_from_euler_xyz, quat_mul, quat_yaw
+
+    cfg = quiet_config()
+    cfg.reset.rot_yaw = 0.5
+    env = G1TrackingEnv(stand_library, num_envs=4, config=cfg, seed=3)
+    ori = env.reset()[keys.REF_ROOT_ORIENTATION]
+    q_robot = env.sim.state_rows(torch.arange(4)).qpos[:, 3:7].float()
+    robot_yaw = quat_yaw(q_robot)
+    assert robot_yaw.abs().max() > 0.05  # the noise did act
+    torch.testing.assert_close(torch.atan2(ori[:, 1], ori[:, 0]), -robot_yaw, atol=1e-5, rtol=0)  # the stand faces yaw 0
+    torch.testing.assert_close(ori[:, 2], torch.zeros(4), atol=1e-5, rtol=0)  # no tilt
+    turn = quat_from_euler_xyz(torch.zeros(4), torch.zeros(4), torch.full((4,), 1.3))
+    q_ref = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(4, 4)
+    torch.testing.assert_close(ref_root_orientation(quat_mul(turn, q_robot), quat_mul(turn, q_ref)), ori, atol=1e-5, rtol=0)
+    env.close()

@@ -41,7 +41,7 @@ def _seed():
     torch.manual_seed(0)
 
 
-def make_spec(n: int = N, mask: bool = True, privileged: bool = True) -> Composite:
+def make_spec(n: int = N, mask: bool = True, privileged: bool = True, orientation: bool = False) -> Composite:
     entries = {
         K.PROPRIO_HISTORY: Unbounded((n, HIST, K.PROPRIO_DIM)),
         K.COMMAND_WINDOW: Unbounded((n, WIN, K.COMMAND_DIM)),
@@ -53,6 +53,8 @@ def make_spec(n: int = N, mask: bool = True, privileged: bool = True) -> Composi
         entries[K.COMMAND_WINDOW_MASK] = Unbounded((n, WIN), dtype=torch.bool)
     if privileged:
         entries[K.PRIVILEGED] = Unbounded((n, P))
+    if orientation:
+        entries[K.ACTOR_REF_ROOT_ORIENTATION] = Unbounded((n, K.REF_ROOT_ORIENTATION_DIM))
     return Composite(entries, shape=(n,))
 
 
@@ -69,6 +71,7 @@ def make_batch(batch=(N,), mask=True) -> TensorDict:
             K.PROPRIO: torch.randn(*batch, K.PROPRIO_DIM),
             K.COMMAND: torch.randn(*batch, K.COMMAND_DIM),
             K.PRIVILEGED: torch.randn(*batch, P),
+            K.ACTOR_REF_ROOT_ORIENTATION: torch.randn(*batch, K.REF_ROOT_ORIENTATION_DIM),
         },
         batch_size=batch,
     )
@@ -430,3 +433,38 @@ def test_torchscript_and_torch_export_match(tmp_path):
     torch.testing.assert_close(loaded(*inputs), expected, atol=1e-5, rtol=0)
     program = export_program(actor)
     torch.testing.assert_close(program.module()(*inputs), expected, atol=1e-5, rtol=0)
+
+
+def test_ref_root_orientation_input_is_read_only_when_in_the_spec():
+    plain, _ = make_actor_critic(make_spec(mask=False), action_spec(), "mlp", "mlp", actor_output_gain=1.0)
+    actor, _ = make_actor_critic(make_spec(mask=False, orientation=True), action_spec(), "mlp", "mlp", actor_output_gain=1.0)
+    assert K.ACTOR_REF_ROOT_ORIENTATION not in plain.in_keys and K.ACTOR_REF_ROOT_ORIENTATION in actor.in_keys
+    assert parameter_counts(actor)["actor_head"] == parameter_counts(plain)["actor_head"] + 6 * ModelConfig().actor_hidden[0]
+    td = make_batch(mask=False)
+    turned = td.clone().set(K.ACTOR_REF_ROOT_ORIENTATION, torch.randn(N, K.REF_ROOT_ORIENTATION_DIM))
+    assert not torch.allclose(actor(td.clone())["loc"], actor(turned)["loc"])
+    torch.testing.assert_close(plain(td.clone())["loc"], plain(turned)["loc"], rtol=0, atol=0)  # not read
+    update_normalizers(actor, tensordict=td)
+    norm = actor_net(actor).orientation_norm
+    torch.testing.assert_close(norm.mean, td[K.ACTOR_REF_ROOT_ORIENTATION].mean(0))
+    with pytest.raises(ValueError, match="reads the reference root orientation"):
+        actor_net(actor).embed(td[K.PROPRIO_HISTORY], td[K.COMMAND_WINDOW], td[K.ACTOR_PROPRIO])
+
+
+@pytest.mark.parametrize("mask", [False, True])
+def test_export_with_ref_root_orientation_matches_torch(tmp_path, mask):
+    ort = pytest.importorskip("onnxruntime")
+    actor = _trained_stats_actor("mlp", "mlp", spec=make_spec(mask=mask, orientation=True))
+    model = DeterministicActor(actor).eval()
+    assert model.input_names[-1] == K.ACTOR_REF_ROOT_ORIENTATION and model.uses_mask == mask
+    td = make_batch(mask=mask)
+    inputs = [td[n] for n in model.input_names]
+    with torch.no_grad():
+        expected = actor(td.clone())["loc"]
+        torch.testing.assert_close(model(*inputs), expected, rtol=0, atol=0)
+    session = ort.InferenceSession(export_onnx(actor, tmp_path / "actor.onnx"))
+    assert [i.name for i in session.get_inputs()] == model.input_names
+    got = session.run(None, {n: x.numpy() for n, x in zip(model.input_names, inputs)})[0]
+    assert abs(got - expected.numpy()).max() < 1e-5
+    torch.testing.assert_close(export_torchscript(actor)(*inputs), expected, atol=1e-5, rtol=0)
+    torch.testing.assert_close(export_program(actor).module()(*inputs), expected, atol=1e-5, rtol=0)

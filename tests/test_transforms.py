@@ -426,3 +426,23 @@ def test_trainer_keeps_the_root_only_layout():
     assert TrainConfig.from_dict(cfg.to_dict()).transforms.root_only
     stack = make_paper_transforms(config=cfg.transforms)
     assert all(t.root_only for t in stack)
+
+
+def test_ref_root_orientation_is_opt_in_noisy_and_leaves_the_other_seeds():
+    envs = pytest.importorskip("rgmt.envs", reason="G1TrackingEnv not available")
+
+    def reset(**over):
+        base = envs.G1TrackingEnv(num_envs=64, seed=0)
+        env = TransformedEnv(base, make_paper_transforms(base, config=TransformsConfig(**over), seed=0))
+        return env, env.reset()
+
+    off_env, off = reset()
+    on_env, on = reset(ref_root_orientation=True)
+    assert K.ACTOR_REF_ROOT_ORIENTATION not in off.keys() and K.ACTOR_REF_ROOT_ORIENTATION not in off_env.observation_spec.keys()
+    check_env_specs(on_env, seed=0)
+    assert torch.equal(on[K.ACTOR_PROPRIO], off[K.ACTOR_PROPRIO])  # switching it on moves no other noise stream
+    assert torch.equal(on[K.COMMAND_WINDOW], off[K.COMMAND_WINDOW])
+    noise = on[K.ACTOR_REF_ROOT_ORIENTATION] - on[K.REF_ROOT_ORIENTATION]
+    assert (noise.abs() <= 0.05 + 1e-6).all() and noise.abs().max() > 0.04
+    _, half = reset(ref_root_orientation=True, ref_root_orientation_noise=0.01)
+    assert (half[K.ACTOR_REF_ROOT_ORIENTATION] - half[K.REF_ROOT_ORIENTATION]).abs().max() <= 0.01 + 1e-6

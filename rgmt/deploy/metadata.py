@@ -36,6 +36,13 @@ COMMAND_LAYOUT = (
     ("ref_gravity_b", 3),  # gravity direction in the reference pelvis frame
     ("ref_joint_pos", 29),  # reference joint positions
 )
+# Input actor_ref_root_orientation (only where uses_ref_root_orientation): R = R(q_root)^T R(q_ref_root),
+# the reference pelvis orientation in the robot pelvis frame. Both quaternions must share one world
+# frame: on a robot, the IMU's yaw aligned with the reference's at the start.
+REF_ROOT_ORIENTATION_LAYOUT = (
+    ("R_col0", 3),  # first column of R
+    ("R_col1", 3),  # second column of R
+)
 
 
 class MetadataError(ValueError):
@@ -63,6 +70,7 @@ class PolicyMetadata:
     decimation: int
     inputs: dict[str, list]  # input name -> shape (first axis "batch")
     uses_mask: bool
+    uses_ref_root_orientation: bool = False  # the heading-error input (REF_ROOT_ORIENTATION_LAYOUT)
     proprio_layout: list = field(default_factory=lambda: [list(x) for x in PROPRIO_LAYOUT])
     command_layout: list = field(default_factory=lambda: [list(x) for x in COMMAND_LAYOUT])
     model_file: str = "scene_g1.xml"

@@ -23,11 +23,12 @@ import mujoco
 import numpy as np
 
 from rgmt.deploy.metadata import PolicyMetadata, read_metadata
-from rgmt.deploy.npmath import projected_gravity, quat_apply_inverse, quat_yaw
+from rgmt.deploy.npmath import projected_gravity, quat_apply_inverse, quat_conjugate, quat_mul, quat_to_tangent_normal, quat_yaw
 from rgmt.deploy.reference import ReferenceClip, load_reference
 
-# A command source: control step k -> (command window [2L+1, 38], mask [2L+1], q_ref [29]).
-CommandSource = Callable[[int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+# A command source: control step k -> (command window [2L+1, 38], mask [2L+1], q_ref [29],
+# reference root quaternion now [4] wxyz, read only by policies with uses_ref_root_orientation).
+CommandSource = Callable[[int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 
 
 class OnnxTracker:
@@ -67,11 +68,20 @@ class OnnxTracker:
             self.history = np.concatenate([self.history[1:], obs[None]], axis=0)
         return self.history
 
-    def act(self, obs: np.ndarray, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def ref_root_orientation(root_quat: np.ndarray, ref_root_quat: np.ndarray) -> np.ndarray:
+        """The reference root orientation in the robot root frame (``REF_ROOT_ORIENTATION_LAYOUT``)."""
+        return quat_to_tangent_normal(quat_mul(quat_conjugate(root_quat), ref_root_quat)).astype(np.float32)
+
+    def act(self, obs: np.ndarray, window: np.ndarray, mask: np.ndarray, ref_root_orientation: np.ndarray | None = None) -> np.ndarray:
         """The clipped action for this step (also remembered as the next step's ``last_action``)."""
         feeds = {"proprio_history": self._push(obs)[None], "command_window": window[None].astype(np.float32), "actor_proprio": obs[None]}
         if self.meta.uses_mask:
             feeds["command_window_mask"] = mask[None].astype(bool)
+        if self.meta.uses_ref_root_orientation:
+            if ref_root_orientation is None:
+                raise ValueError("this policy reads the reference root orientation (uses_ref_root_orientation); pass it to act()")
+            feeds["actor_ref_root_orientation"] = np.asarray(ref_root_orientation, dtype=np.float32)[None]
         (action,) = self.session.run(["action"], feeds)
         a = np.clip(action[0], -self.meta.action_clip, self.meta.action_clip).astype(np.float32)
         self.last_action = a
@@ -151,7 +161,8 @@ def offline_commands(reference: ReferenceClip, meta: PolicyMetadata) -> CommandS
     """Commands from a recorded reference, with the policy's window convention."""
     def source(k: int):
         window, mask = reference.window(k, meta.window_half_length, meta.lookahead)
-        return window, mask, reference.joint_pos[min(k, reference.num_frames - 1)]
+        f = min(k, reference.num_frames - 1)
+        return window, mask, reference.joint_pos[f], reference.root_quat[f]
     return source
 
 
@@ -191,8 +202,9 @@ def run_clip(
     metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[f], data.xquat[body_ids[root]], reference.root_quat[f], count_position=False)
     fell_at = None
     for k in range(steps):
-        window, mask, q_ref = commands(f + k)
-        action = tracker.act(tracker.proprio(data.qpos, data.qvel), window, mask)
+        window, mask, q_ref, ref_root_quat = commands(f + k)
+        orientation = tracker.ref_root_orientation(data.qpos[3:7], ref_root_quat) if meta.uses_ref_root_orientation else None
+        action = tracker.act(tracker.proprio(data.qpos, data.qvel), window, mask, orientation)
         data.ctrl[act_ids] = tracker.targets(q_ref, action)
         for _ in range(meta.decimation):
             mujoco.mj_step(model, data)

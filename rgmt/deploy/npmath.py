@@ -73,6 +73,13 @@ def quat_yaw(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def quat_to_tangent_normal(q: np.ndarray) -> np.ndarray:
+    """The first two columns of the rotation matrix of ``q`` (wxyz), concatenated [..., 6]."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+                     2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
+
+
 def projected_gravity(q: np.ndarray) -> np.ndarray:
     """Gravity direction (0, 0, −1) in the frame of ``q``."""
     g = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=q.dtype), q.shape[:-1] + (3,))

@@ -140,6 +140,9 @@ class ReferenceStream:
         self._pushes = 0
         self._horizon = -np.inf
         self.stats = StreamStats()
+        # root quaternion (wxyz) of the frame the last window's q_ref comes from, for policies that
+        # read the reference root orientation (rgmt.deploy.mujoco_runner)
+        self.root_quat: np.ndarray | None = None
 
     # ------------------------------------------------------------------ buffer facts
     def __len__(self) -> int:
@@ -246,6 +249,7 @@ class ReferenceStream:
         self._count(visible, inside, gap)
         self._advance_horizon(t - (L + 1) * dt - self.max_gap_s)
         command = command.astype(np.float32)
+        self.root_quat = cur[L + min(k, 0), _QUAT].copy()  # the root orientation of q_ref's slot
         return command, mask, command[L, 9:].copy()
 
     def _count(self, visible: np.ndarray, inside: np.ndarray, gap: np.ndarray) -> None:
@@ -357,6 +361,6 @@ def streamed_commands(link: SimulatedLink, stream: ReferenceStream, delay_s: flo
     def source(k: int):
         t = start_time + k * dt
         link.deliver(stream, now=t + delay_s)
-        return stream.window(t)
+        return (*stream.window(t), stream.root_quat)
 
     return source

@@ -7,6 +7,7 @@ start from reference states (or, for fall-recovery envs, from a randomised falle
 never loop over environments in Python; only the simulator backend touches individual worlds.
 
 Output keys (see ``rgmt.keys``): ``proprio`` (93), ``command`` (38), ``privileged``,
+``ref_root_orientation`` (6; the actor reads it only where the transforms say so),
 ``motion_clip``, ``motion_frame``, ``is_recovery``, and ``info/*`` with every reward term and
 per-step statistics (unstable worlds, recovery outcomes, assist force).
 """
@@ -161,6 +162,7 @@ class G1TrackingEnv(EnvBase):
                 keys.PROPRIO: Unbounded(shape=(*n, keys.PROPRIO_DIM), device=dev),
                 keys.COMMAND: Unbounded(shape=(*n, keys.COMMAND_DIM), device=dev),
                 keys.PRIVILEGED: Unbounded(shape=(*n, priv), device=dev),
+                keys.REF_ROOT_ORIENTATION: Unbounded(shape=(*n, keys.REF_ROOT_ORIENTATION_DIM), device=dev),
                 keys.MOTION_CLIP: Bounded(0, self.motion_library.num_clips - 1, shape=n, dtype=torch.int64, device=dev),
                 keys.MOTION_FRAME: Bounded(0, int(self.motion_library.clip_length.max()) - 1, shape=n, dtype=torch.int64, device=dev),
                 keys.RECOVERY: Binary(n=1, shape=(*n, 1), device=dev, dtype=torch.bool),
@@ -386,7 +388,7 @@ class G1TrackingEnv(EnvBase):
 
     # ------------------------------------------------------------------ observations
     def _observe(self, state, ref: TensorDict, info: dict | None, keypoints=None) -> TensorDict:
-        proprio, priv = self._obs_terms(state, ref, self.last_action, keypoints)
+        proprio, priv, ref_ori = self._obs_terms(state, ref, self.last_action, keypoints)
         n, dev = self.batch_size, self.device
         if info is None:
             info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
@@ -398,6 +400,7 @@ class G1TrackingEnv(EnvBase):
                 keys.PROPRIO: proprio,
                 keys.COMMAND: ref["command"],
                 keys.PRIVILEGED: priv,
+                keys.REF_ROOT_ORIENTATION: ref_ori,
                 keys.MOTION_CLIP: self.clip.clone(),
                 keys.MOTION_FRAME: self.frame.clone(),
                 keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
@@ -406,8 +409,9 @@ class G1TrackingEnv(EnvBase):
             batch_size=n, device=dev,
         )
 
-    def _obs_terms(self, state, ref: TensorDict, last_action: Tensor, keypoints=None) -> tuple[Tensor, Tensor]:
-        """Clean proprioception and privileged observation (NaN-safe) for the rows in ``state``."""
+    def _obs_terms(self, state, ref: TensorDict, last_action: Tensor, keypoints=None) -> tuple[Tensor, Tensor, Tensor]:
+        """Clean proprioception, privileged observation and reference root orientation (NaN-safe)
+        for the rows in ``state``."""
         robot_kp, ref_kp = keypoints if keypoints is not None else (self._robot_keypoints(state), self._ref_keypoints(ref))
         root_quat = state.qpos[:, 3:7]
         proprio = obs_terms.proprioception(root_quat, state.qvel[:, 3:6], state.qpos[:, 7:], state.qvel[:, 6:],
@@ -417,15 +421,16 @@ class G1TrackingEnv(EnvBase):
             robot_kp["body_pos_w"], robot_kp["body_quat_w"], self._anchor_kp,
             ref_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp],
         )
+        ref_ori = obs_terms.ref_root_orientation(root_quat, ref["root_quat"])
         clean = lambda x: torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)  # noqa: E731
-        return clean(proprio), clean(priv)
+        return clean(proprio), clean(priv), clean(ref_ori)
 
     def _observe_reset(self, ids: Tensor) -> TensorDict:
         """Reset output: observations computed for the reset rows only. TorchRL keeps the other
         rows from the caller's tensordict, so they are left at zero here."""
         state = self.sim.state_rows(ids)
         ref = self._reference(self.clip[ids], self.frame[ids])
-        proprio, priv = self._obs_terms(state, ref, self.last_action[ids])
+        proprio, priv, ref_ori = self._obs_terms(state, ref, self.last_action[ids])
         n, dev = self.num_envs, self.device
         full = lambda x: torch.zeros((n,) + x.shape[1:], dtype=x.dtype, device=dev).index_copy_(0, ids, x)  # noqa: E731
         info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, 1, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
@@ -434,6 +439,7 @@ class G1TrackingEnv(EnvBase):
                 keys.PROPRIO: full(proprio),
                 keys.COMMAND: full(ref["command"]),
                 keys.PRIVILEGED: full(priv),
+                keys.REF_ROOT_ORIENTATION: full(ref_ori),
                 keys.MOTION_CLIP: self.clip.clone(),
                 keys.MOTION_FRAME: self.frame.clone(),
                 keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),

@@ -98,7 +98,7 @@ class OnnxPolicy:
         opts.inter_op_num_threads = 1
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.input_names = [i.name for i in self.session.get_inputs()]
-        known = {K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO, K.COMMAND_WINDOW_MASK}
+        known = {K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO, K.COMMAND_WINDOW_MASK, K.ACTOR_REF_ROOT_ORIENTATION}
         unknown = [n for n in self.input_names if n not in known]
         if unknown:
             raise ValueError(f"{path}: unexpected ONNX inputs {unknown}; expected a subset of {sorted(known)}")
@@ -135,6 +135,7 @@ def _configs_for_onnx(path: str | Path, base):
     cfg.transforms.history_padding = meta.history_padding
     cfg.transforms.window_half_length = meta.window_half_length
     cfg.transforms.lookahead = meta.lookahead
+    cfg.transforms.ref_root_orientation = meta.uses_ref_root_orientation
     cfg.env.action_clip = meta.action_clip
     scale = np.asarray(meta.action_scale)
     if np.allclose(scale, g1.ACTION_SCALE, rtol=1e-5):

@@ -144,14 +144,20 @@ def _norm(enabled: bool, dim: int, cfg: ModelConfig, update_keys, mask_key=None)
 
 
 class TrackingActorNet(nn.Module):
-    """The actor's deterministic part: ``(history, window, obs[, mask]) → (loc[, h, u[, weights]])``.
+    """The actor's deterministic part: ``(history, window, obs[, mask][, orientation]) → (loc[, h, u[, weights]])``.
 
     One ``RunningNorm`` normalises both the proprio history and the current observation (they are
     the same quantity), another the command window. Head input: ``cat[o_t, u_t]``, or
     ``cat[o_t, u_t, h_t]`` when ``fuse_history`` (auto: when the command encoder ignores h_t, so
     every variant's head sees the history; cross-attention's u_t already carries h_t through its
-    residual stream, which starts at q_t = MLP_dyn(h_t)).
+    residual stream, which starts at q_t = MLP_dyn(h_t)). With ``orientation_dim`` > 0 the head also
+    reads the (normalised) reference root orientation in the robot root frame, beside the current
+    observation: a now-only input, outside the history.
     """
+
+    # the tensordict key each input of ``embed``/``forward`` is read from
+    INPUT_KEYS = {"history": K.PROPRIO_HISTORY, "window": K.COMMAND_WINDOW, "obs": K.ACTOR_PROPRIO,
+                  "mask": K.COMMAND_WINDOW_MASK, "orientation": K.ACTOR_REF_ROOT_ORIENTATION}
 
     def __init__(
         self,
@@ -161,6 +167,7 @@ class TrackingActorNet(nn.Module):
         cmd_dim: int,
         action_dim: int,
         cfg: ModelConfig,
+        orientation_dim: int = 0,
     ):
         super().__init__()
         self.history_encoder = history_encoder
@@ -171,8 +178,11 @@ class TrackingActorNet(nn.Module):
         self.write_embeddings = cfg.write_embeddings
         self.proprio_norm = _norm(cfg.normalize_obs, obs_dim, cfg, (K.ACTOR_PROPRIO,))
         self.command_norm = _norm(cfg.normalize_obs, cmd_dim, cfg, (K.COMMAND_WINDOW,), K.COMMAND_WINDOW_MASK)
+        self.orientation_dim = int(orientation_dim)
+        if self.orientation_dim:
+            self.orientation_norm = _norm(cfg.normalize_obs, self.orientation_dim, cfg, (K.ACTOR_REF_ROOT_ORIENTATION,))
         h_dim, u_dim = history_encoder.out_dim, command_encoder.out_dim
-        in_dim = obs_dim + u_dim + (h_dim if self.fuse_history else 0)
+        in_dim = obs_dim + u_dim + (h_dim if self.fuse_history else 0) + self.orientation_dim
         self.head = MLP(in_dim, cfg.actor_hidden, action_dim, cfg.head_activation)
         with torch.no_grad():
             last = self.head[-1]
@@ -188,8 +198,11 @@ class TrackingActorNet(nn.Module):
             extra.append(K.ATTENTION_WEIGHTS)
         return ["loc", *extra]
 
-    def embed(self, history, window, obs, mask=None):
+    def embed(self, history, window, obs, mask=None, orientation=None):
         """``(loc, h, u, weights-or-None)`` for any caller that wants everything."""
+        if (orientation is not None) != bool(self.orientation_dim):
+            raise ValueError(f"this actor {'reads' if self.orientation_dim else 'does not read'} the reference root "
+                             f"orientation ({K.ACTOR_REF_ROOT_ORIENTATION!r}), but it was {'not ' if orientation is None else ''}given")
         history = self.proprio_norm(history)
         obs = self.proprio_norm(obs)
         window = self.command_norm(window)
@@ -200,11 +213,13 @@ class TrackingActorNet(nn.Module):
         else:
             u = self.command_encoder(window, h, mask)
         feats = [obs, u, h] if self.fuse_history else [obs, u]
+        if orientation is not None:
+            feats.append(self.orientation_norm(orientation))
         loc = self.head(torch.cat(feats, dim=-1))
         return loc, h, u, weights
 
-    def forward(self, history, window, obs, mask=None):
-        loc, h, u, weights = self.embed(history, window, obs, mask)
+    def forward(self, history, window, obs, mask=None, orientation=None):
+        loc, h, u, weights = self.embed(history, window, obs, mask, orientation)
         if not self.write_embeddings:
             return loc
         if self.has_attention:
@@ -241,7 +256,9 @@ def make_actor_critic(
 
     ``obs_spec`` is a ``Composite`` holding ``proprio_history [.., K+1, 93]``, ``command_window
     [.., 2L+1, 38]``, ``actor_proprio``, ``proprio``, ``command`` and, optionally,
-    ``command_window_mask`` (then the actor reads it) and ``privileged`` (then the critic reads it).
+    ``command_window_mask`` (then the actor reads it), ``actor_ref_root_orientation`` (then the actor
+    reads it too, see ``TransformsConfig.ref_root_orientation``) and ``privileged`` (then the critic
+    reads it).
     ``action_spec`` gives the action dim (last axis). ``sizes`` override ``config`` fields.
 
     The actor writes ``loc``, ``scale``, ``action`` and ``action_log_prob`` (plus h_t, u_t and the
@@ -256,11 +273,10 @@ def make_actor_critic(
 
     hist = make_history_encoder(history_encoder, obs_dim, history_len, cfg)
     cmd = make_command_encoder(command_encoder, cmd_dim, window_len, hist.out_dim, cfg)
-    net = TrackingActorNet(hist, cmd, obs_dim, cmd_dim, action_dim, cfg)
-    in_keys = [K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO]
-    if K.COMMAND_WINDOW_MASK in spec_keys:
-        in_keys.append(K.COMMAND_WINDOW_MASK)
-    backbone = TensorDictModule(net, in_keys=in_keys, out_keys=net.out_keys())
+    orientation_dim = int(obs_spec[K.ACTOR_REF_ROOT_ORIENTATION].shape[-1]) if K.ACTOR_REF_ROOT_ORIENTATION in spec_keys else 0
+    net = TrackingActorNet(hist, cmd, obs_dim, cmd_dim, action_dim, cfg, orientation_dim=orientation_dim)
+    inputs = {name: key for name, key in net.INPUT_KEYS.items() if key in spec_keys or name in ("history", "window", "obs")}
+    backbone = TensorDictModule(net, in_keys=inputs, out_keys=net.out_keys())
     scale = TensorDictModule(
         AddStateIndependentNormalScale(action_dim, scale_mapping="exp", init_value=cfg.init_log_std),
         in_keys=["loc"],

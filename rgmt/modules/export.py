@@ -5,9 +5,10 @@ the loop. ``DeterministicActor`` wraps the actor's ``TrackingActorNet`` (encoder
 observation normalisers, whose running statistics become constants of the exported graph):
 
     (proprio_history [B, K+1, 93], command_window [B, 2L+1, 38], actor_proprio [B, 93]
-     [, command_window_mask [B, 2L+1] bool]) → action [B, 29]
+     [, command_window_mask [B, 2L+1] bool][, actor_ref_root_orientation [B, 6]]) → action [B, 29]
 
-The mask input is present iff the actor was built with ``command_window_mask`` in its spec.
+The mask input is present iff the actor was built with ``command_window_mask`` in its spec, the
+reference root orientation iff with ``actor_ref_root_orientation`` (``TransformsConfig.ref_root_orientation``).
 ONNX export defaults to the TorchScript-based exporter (``dynamo=False``): for this graph it is
 fast (~1 s) and exact, with a dynamic batch axis through ``dynamic_axes``. torch 2.13 marks it (and
 ``torch.jit.trace``) deprecated, so ``dynamo=True`` (the ``torch.export``-based exporter, ~6 s,
@@ -37,20 +38,27 @@ class DeterministicActor(nn.Module):
         self.net: TrackingActorNet = actor if isinstance(actor, TrackingActorNet) else actor_net(actor)
         backbone = None if isinstance(actor, TrackingActorNet) else actor_backbone(actor)
         self.uses_mask = backbone is not None and K.COMMAND_WINDOW_MASK in backbone.in_keys
+        self.uses_ref_root_orientation = bool(self.net.orientation_dim)
 
     @property
     def input_names(self) -> list[str]:
-        names = [K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO]
-        return names + [K.COMMAND_WINDOW_MASK] if self.uses_mask else names
+        return ([K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO] + [K.COMMAND_WINDOW_MASK] * self.uses_mask
+                + [K.ACTOR_REF_ROOT_ORIENTATION] * self.uses_ref_root_orientation)
 
     def forward(
         self,
         proprio_history: torch.Tensor,
         command_window: torch.Tensor,
         actor_proprio: torch.Tensor,
-        command_window_mask: torch.Tensor | None = None,
+        optional_1: torch.Tensor | None = None,
+        optional_2: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        loc, _, _, _ = self.net.embed(proprio_history, command_window, actor_proprio, command_window_mask)
+        """``optional_*``: the mask and/or the reference root orientation, in ``input_names`` order
+        (positional, so that every exporter sees plain tensor inputs)."""
+        given = [x for x in (optional_1, optional_2) if x is not None]
+        extra = dict(zip(self.input_names[3:], given, strict=True))
+        loc, _, _, _ = self.net.embed(proprio_history, command_window, actor_proprio,
+                                      extra.get(K.COMMAND_WINDOW_MASK), extra.get(K.ACTOR_REF_ROOT_ORIENTATION))
         return loc
 
 
@@ -66,6 +74,8 @@ def example_inputs(model: DeterministicActor, batch_size: int = 1, seed: int = 0
     ]
     if model.uses_mask:
         inputs.append(torch.ones(batch_size, net.window_len, dtype=torch.bool))
+    if model.uses_ref_root_orientation:
+        inputs.append(torch.randn(batch_size, net.orientation_dim, generator=g))
     return tuple(x.to(device) for x in inputs)
 
 
@@ -156,6 +166,8 @@ def policy_metadata(actor: nn.Module, env, training: dict | None = None):
               K.ACTOR_PROPRIO: ["batch", net.obs_dim]}
     if model.uses_mask:
         inputs[K.COMMAND_WINDOW_MASK] = ["batch", net.window_len]
+    if model.uses_ref_root_orientation:
+        inputs[K.ACTOR_REF_ROOT_ORIENTATION] = ["batch", net.orientation_dim]
     floats = lambda x: [float(v) for v in (x.tolist() if hasattr(x, "tolist") else x)]  # noqa: E731
     return PolicyMetadata(
         joint_names=list(g1.JOINT_NAMES),
@@ -174,6 +186,7 @@ def policy_metadata(actor: nn.Module, env, training: dict | None = None):
         decimation=int(base.decimation),
         inputs=inputs,
         uses_mask=model.uses_mask,
+        uses_ref_root_orientation=model.uses_ref_root_orientation,
         root_body=g1.ROOT_BODY,
         keypoint_bodies=list(g1.KEYPOINT_BODIES),
         fall_height_threshold=float(base.config.termination.fall_height_threshold),

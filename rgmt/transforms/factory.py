@@ -7,7 +7,10 @@ Order matters and is fixed here:
 2. :class:`ProprioHistory` ``actor_proprio → proprio_history`` [K+1, 93];
 3. :class:`CommandWindow` ``motion_clip, motion_frame → command_window [2L+1, 38], mask``;
 4. :class:`CommandNoise` on ``command_window`` in place (the actor's window; the critic's
-   ``command`` stays exact).
+   ``command`` stays exact);
+5. only with ``TransformsConfig.ref_root_orientation``: an :class:`ObservationNoise`
+   ``ref_root_orientation → actor_ref_root_orientation``, and the actor reads it (last, so the seeds
+   of 1-4 do not move when it is switched on).
 
 Layout. By default the stack follows TorchRL's usual layout: every output is written at the root
 and in ``"next"`` of each step, so ``torchrl.envs.utils.check_env_specs`` passes on it and it runs
@@ -27,9 +30,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import torch
 from torch import nn
 from torchrl.envs.transforms import Compose
 
+from rgmt import keys as K
 from rgmt.motion.library import MotionLibrary
 from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
 from rgmt.transforms.command_window import CommandWindow
@@ -50,6 +55,12 @@ class TransformsConfig:
     observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
     command_noise: CommandNoiseConfig = field(default_factory=lambda: CommandNoiseConfig(level=0.0))
     noisy_command_key: str | None = None  # also write the noisy current command under this key
+    # Not in the paper: the actor also observes the reference root orientation in the robot root
+    # frame, i.e. its heading error (BeyondMimic's actor reads the same of its torso anchor,
+    # motion_anchor_ori_b, with ±0.05 noise). The paper's g_t holds no heading, so its policies
+    # can only turn open-loop (README, turn_in_place).
+    ref_root_orientation: bool = False
+    ref_root_orientation_noise: float = 0.05
     root_only: bool = False  # True: actor-only outputs stored once per collected step (the trainer's layout)
     seed: int | None = None
 
@@ -97,6 +108,12 @@ def make_paper_transforms(
             root_only=root_only,
         ),
     )
+    if cfg.ref_root_orientation:
+        stack.append(ObservationNoise(
+            cfg.observation_noise, level=observation_noise_level, in_key=K.REF_ROOT_ORIENTATION,
+            out_key=K.ACTOR_REF_ROOT_ORIENTATION, root_only=root_only,
+            scale=torch.full((K.REF_ROOT_ORIENTATION_DIM,), float(cfg.ref_root_orientation_noise)),
+        ))
     if seed is not None:
         seed_transforms(stack, seed)
     return stack

@@ -196,8 +196,8 @@ def _weights(td: TensorDictBase, net: TrackingActorNet, backbone) -> torch.Tenso
         return td[K.ATTENTION_WEIGHTS]
     if backbone is None:
         raise ValueError("cannot find the actor's TrackingActorNet inputs to recompute the attention weights")
-    inputs = [td.get(k, None) for k in backbone.in_keys]
-    _, _, _, w = net.embed(*inputs)
+    name = {key: arg for arg, key in net.INPUT_KEYS.items()}
+    _, _, _, w = net.embed(**{name[k]: td.get(k) for k in backbone.in_keys})
     return w
 
 
