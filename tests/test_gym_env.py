@@ -218,6 +218,17 @@ def test_vector_env_paper_observations_and_errors(library):
         G1TrackingVectorEnv(2, motions=library, autoreset_mode=AutoresetMode.NEXT_STEP)
 
 
+def test_vector_env_paper_observations_carry_the_heading_input_when_asked(library):
+    from rgmt.transforms import TransformsConfig
+
+    envs = G1TrackingVectorEnv(2, motions=library, observations="paper", seed=3,
+                               transforms_config=TransformsConfig(ref_root_orientation=True))
+    assert envs.single_observation_space["actor_ref_root_orientation"].shape == (6,)
+    obs, _ = envs.reset(seed=0)
+    assert obs["actor_ref_root_orientation"].shape == (2, 6) and np.isfinite(obs["actor_ref_root_orientation"]).all()
+    envs.close()
+
+
 def test_vector_env_matches_the_torchrl_env_through_autoresets(short_library):
     """Step for step the same numbers as the TorchRL env's step_and_maybe_reset, with partial
     dones: rows started at frames 40, 45, 30 of the 51-frame clip truncate at steps 10, 5, 20."""

@@ -23,7 +23,8 @@ ignored). ``autoreset_mode=AutoresetMode.DISABLED`` leaves finished rows alone u
 Observations (``observations=``): ``"raw"`` (default) the env's ``proprio`` (93), ``command``
 (38) and ``privileged``; ``"paper"`` adds the paper's actor inputs from
 :func:`rgmt.transforms.make_paper_transforms` (``actor_proprio``, ``proprio_history`` [K+1, 93],
-``command_window`` [2L+1, 38], ``command_window_mask`` [2L+1] bool). Info keys hold ``[N]``
+``command_window`` [2L+1, 38], ``command_window_mask`` [2L+1] bool, and
+``actor_ref_root_orientation`` [6] where ``transforms_config.ref_root_orientation``). Info keys hold ``[N]``
 arrays of every reward term and per-step statistic of the TorchRL env (``info/*``) plus
 ``motion_clip``, ``motion_frame`` and ``is_recovery``, each with gymnasium's ``_key`` mask.
 
@@ -112,6 +113,8 @@ class G1TrackingVectorEnv(VectorEnv):
             tcfg = transforms_config if transforms_config is not None else TransformsConfig()
             stack = make_paper_transforms(base, config=tcfg, seed=0 if seed is None else seed + 1, root_only=False)
             self.env = TransformedEnv(base, stack)  # usual layout: final observations come from "next"
+            if tcfg.ref_root_orientation:  # the heading-error input of such an actor
+                self.obs_keys = self.obs_keys + (keys.ACTOR_REF_ROOT_ORIENTATION,)
         else:
             self.env = base
         self.device = base.device
