@@ -17,10 +17,12 @@ metric definitions: rgmt.evaluation.rollout / rgmt.evaluation.metrics). Writes D
 """
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
+from rgmt.envs.sim import SIM_BACKENDS
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
 from rgmt.evaluation.peers import PEERS, PeerError, evaluate_peer, resolve_peers
@@ -47,6 +49,8 @@ def main(argv=None) -> int:
     p.add_argument("--cmd-noise", type=float, default=None, help="command noise level, Table I scale (default: the training config's)")
     p.add_argument("--max-envs", type=int, default=256, help="segments rolled out at once")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--sim", default=None, choices=sorted(SIM_BACKENDS),
+                   help="simulator backend for rgmt policies (default: each checkpoint's own, e.g. evaluate a warp-trained policy with mujoco)")
     p.add_argument("--video-worst", type=int, default=0, metavar="K", help="render the K worst segments of each policy")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
@@ -64,6 +68,8 @@ def main(argv=None) -> int:
     policies = []
     if args.checkpoint or args.onnx or args.zero_policy or not peers:
         policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
+    if args.sim:
+        policies = [dataclasses.replace(pol, env_config=dataclasses.replace(pol.env_config, sim=args.sim)) for pol in policies]
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
                            command_noise_level=args.cmd_noise, max_envs=args.max_envs,
                            max_segments_per_clip=args.max_segments_per_clip, progress=not args.quiet)

@@ -27,6 +27,27 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert "zero-residual" in capsys.readouterr().out
 
 
+def test_evaluate_recipe_sim_override_reaches_every_policy(smoke_checkpoint, tmp_path):
+    mod = recipe("evaluate")
+    real, seen = mod.evaluate, []
+
+    def spy(policy, library, env_config, *args, **kwargs):
+        seen.append(env_config.sim)
+        return real(policy, library, env_config, *args, **kwargs)
+
+    mod.evaluate = spy
+    argv = ["--checkpoint", str(smoke_checkpoint), "--zero-policy", "--seeds", "1", "--segment-s", "0.2",
+            "--max-segments-per-clip", "1", "--quiet"]
+    assert mod.main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert mod.main([*argv, "--out", str(tmp_path / "b"), "--sim", "mujoco_threads"]) == 0
+    assert seen == ["mujoco", "mujoco", "mujoco_threads", "mujoco_threads"]
+    a, b = (json.loads((tmp_path / d / "metrics.json").read_text())["policies"] for d in "ab")
+    strip = lambda doc: {name: {k: v for k, v in r.items() if k != "meta"} for name, r in doc.items()}  # noqa: E731 (meta: wall time)
+    assert strip(a) == strip(b)  # the two CPU backends are bit-identical
+    with pytest.raises(SystemExit):
+        mod.main([*argv, "--out", str(tmp_path / "c"), "--sim", "physx"])
+
+
 def test_export_then_run_in_plain_mujoco(smoke_checkpoint, tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     out = tmp_path / "export"
