@@ -150,6 +150,11 @@ def preset_cpu(cfg: TrainConfig) -> None:
     46.3 / 53.4 / 48.9 mm, 5.0 / 14.1 / 3.8 deg. Each policy either falls on turn_in_place while
     turning (E_yaw 12-16 deg before the fall) or stays up without turning (47-54 deg). Seed 0
     trained on to 560 iterations still does not turn (49 deg) and ends at 60.4 mm instead of 51.4.
+    The heading-error input (``--transforms.ref_root_orientation true``, not in the paper), seeds
+    0 / 1: 64.3 / 85.7 % success, 40.8 / 43.3 mm, and the policies fall on turn_in_place while
+    turning (survival 52 / 63 % of it, E_yaw 12 / 20 deg), so it stays off; with yaw start noise
+    ±0.5 rad as well, 71.4 % / 42.6 mm, the turn falls after 37 %. (TWIST2, without a heading
+    input, tracks the turn: 18.8 mm, 1.8 deg.)
     """
     cfg.run.num_envs = 256
     cfg.run.iterations = 280
