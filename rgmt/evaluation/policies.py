@@ -98,7 +98,9 @@ class OnnxPolicy:
         opts.inter_op_num_threads = 1
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.input_names = [i.name for i in self.session.get_inputs()]
-        known = {K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO, K.COMMAND_WINDOW_MASK, K.ACTOR_REF_ROOT_ORIENTATION}
+        from rgmt.modules.actor_critic import TrackingActorNet
+
+        known = set(TrackingActorNet.INPUT_KEYS.values())  # what an exported actor may read
         unknown = [n for n in self.input_names if n not in known]
         if unknown:
             raise ValueError(f"{path}: unexpected ONNX inputs {unknown}; expected a subset of {sorted(known)}")

@@ -42,8 +42,8 @@ class DeterministicActor(nn.Module):
 
     @property
     def input_names(self) -> list[str]:
-        return ([K.PROPRIO_HISTORY, K.COMMAND_WINDOW, K.ACTOR_PROPRIO] + [K.COMMAND_WINDOW_MASK] * self.uses_mask
-                + [K.ACTOR_REF_ROOT_ORIENTATION] * self.uses_ref_root_orientation)
+        optional = {"mask": self.uses_mask, "orientation": self.uses_ref_root_orientation}
+        return [key for name, key in self.net.INPUT_KEYS.items() if optional.get(name, True)]
 
     def forward(
         self,
