@@ -9,7 +9,8 @@
 
 Policies can be combined (each becomes one row of the Table (a) layout). A peer (--peer, a
 released tracker: rgmt.evaluation.peers) runs in its own simulation setup under the same protocol
-and metrics; its files come from --peer-dir (default $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME).
+and metrics; its files come from --peer-dir (default $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME),
+and every field of its config is a flag (e.g. --twist2.physics_dt 0.005; --help lists them).
 Every clip is tracked from its first to its last frame, long clips in segments of --segment-s seconds (protocol and
 metric definitions: rgmt.evaluation.rollout / rgmt.evaluation.metrics). Writes DIR/metrics.json
 (per episode, clip, subset and overall, per policy), DIR/metrics.csv and DIR/table.txt, and with
@@ -25,7 +26,7 @@ from pathlib import Path
 from rgmt.envs.sim import SIM_BACKENDS
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
-from rgmt.evaluation.peers import PEERS, PeerError, evaluate_peer, resolve_peers
+from rgmt.evaluation.peers import PeerError, add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.report import table_a, write_metrics
 from rgmt.evaluation.videos import record_worst
@@ -36,9 +37,7 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", action="append", default=[], metavar="PATH", help="training checkpoint (repeatable)")
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true", help="also evaluate a = 0 (PD tracking of the reference)")
-    p.add_argument("--peer", action="append", default=[], choices=sorted(PEERS), help="a released tracker to evaluate beside (repeatable)")
-    p.add_argument("--peer-dir", action="append", default=[], metavar="PATH",
-                   help="folder of the peer's files, one per --peer in the same order (default: $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME)")
+    add_peer_arguments(p)
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled clips)")
     p.add_argument("--manifest", default=None, help='subsets as JSON {"subset": ["file/clip name or glob", ...]}; default: by folder')
     p.add_argument("--out", required=True, help="output folder")
@@ -55,7 +54,7 @@ def main(argv=None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     try:
-        peers = resolve_peers(args.peer, args.peer_dir)
+        peers = peers_from_args(args)
     except (PeerError, ValueError) as err:
         p.error(str(err))
 

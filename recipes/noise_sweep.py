@@ -19,7 +19,7 @@ from pathlib import Path
 
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig
-from rgmt.evaluation.peers import PEERS, PeerError, resolve_peers
+from rgmt.evaluation.peers import PeerError, add_peer_arguments, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.sweep import PAPER_LEVELS, noise_sweep, plot_sweep, write_sweep_csv
 
@@ -29,8 +29,7 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", action="append", default=[], metavar="PATH", help="training checkpoint (repeatable)")
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true")
-    p.add_argument("--peer", action="append", default=[], choices=sorted(PEERS), help="a released tracker (repeatable)")
-    p.add_argument("--peer-dir", action="append", default=[], metavar="PATH", help="folder of each --peer's files, same order")
+    add_peer_arguments(p)
     p.add_argument("--motions", nargs="+", default=None, help="motion files/folders (default: bundled clips)")
     p.add_argument("--clips", nargs="+", default=(), help="evaluate only these clips (names)")
     p.add_argument("--levels", nargs="+", type=float, default=list(PAPER_LEVELS), help="noise levels (1.0 = 100 %% of Table I)")
@@ -44,7 +43,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     try:
-        peers = resolve_peers(args.peer, args.peer_dir)
+        peers = peers_from_args(args)
     except (PeerError, ValueError) as err:
         p.error(str(err))
 

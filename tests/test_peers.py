@@ -20,7 +20,7 @@ import torch
 
 from rgmt.evaluation import METRICS, EvaluationConfig
 from rgmt.evaluation.peers import Peer, PeerError, PeerUnderTest, ReferenceFrames, Twist2, Twist2Config, Twist2Observation
-from rgmt.evaluation.peers import default_peer_dir, evaluate_peer, make_peer, resolve_peers
+from rgmt.evaluation.peers import add_peer_arguments, default_peer_dir, evaluate_peer, make_peer, peers_from_args, resolve_peers
 from rgmt.evaluation.peers.twist2 import roll_pitch_from_gravity, roll_pitch_from_quat
 from rgmt.motion.clip import RawMotion
 from rgmt.motion.library import MotionLibrary
@@ -226,6 +226,35 @@ def test_bad_peer_folders_give_clear_errors(tmp_path):
         make_peer("gmt", tmp_path)
     with pytest.raises(ValueError, match="2 --peer-dir for 1 --peer"):
         resolve_peers(["twist2"], [tmp_path, tmp_path])
+
+
+def _peer_args(argv: list[str]):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    add_peer_arguments(p)
+    return p.parse_args(argv)
+
+
+def test_every_peer_config_field_is_a_flag():
+    args = _peer_args(["--peer", "twist2", "--twist2.physics_dt", "0.005", "--twist2.torque_limit"] + ["50"] * 29
+                      + ["--twist2.zeroed_joint_vel", "4", "5"])
+    assert args.__dict__["twist2.physics_dt"] == 0.005
+    fields = {f for f in Twist2Config.__dataclass_fields__}
+    assert {k.split(".", 1)[1] for k in vars(args) if k.startswith("twist2.")} == fields
+    with pytest.raises(ValueError, match=r"--twist2.physics_dt given without --peer twist2"):
+        peers_from_args(_peer_args(["--twist2.physics_dt", "0.005"]))
+    with pytest.raises(ValueError, match="'none' stands alone"):
+        peers_from_args(_peer_args(["--peer", "twist2", "--twist2.torque_limit", "none", "50"]))
+
+
+def test_peer_flags_reach_the_peer(twist2):
+    (peer,) = peers_from_args(_peer_args(["--peer", "twist2", "--peer-dir", str(TWIST2_DIR), "--twist2.physics_dt", "0.005",
+                                          "--twist2.torque_limit", "none"]))
+    assert peer.peer.config.physics_dt == 0.005 and peer.peer.model.opt.timestep == 0.005
+    assert peer.peer.config.torque_limit is None
+    (default,) = peers_from_args(_peer_args(["--peer", "twist2", "--peer-dir", str(TWIST2_DIR)]))
+    assert default.peer.config == Twist2Config() and default.peer.model.opt.timestep == Twist2Config.physics_dt
 
 
 def test_bad_peer_models_give_clear_errors(tmp_path):

@@ -230,19 +230,33 @@ def _fields(cls) -> list[tuple[str, Any, Any]]:
     return [(f.name, hints[f.name], f) for f in dataclasses.fields(cls)]
 
 
+def _optional_sequence(tp) -> Any:
+    """``tuple[X, ...]`` of ``tuple[X, ...] | None`` (a sequence field that may be None), else None."""
+    if get_origin(tp) in (typing.Union, types.UnionType):
+        kinds = [a for a in get_args(tp) if a is not type(None)]
+        if len(kinds) == 1 and get_origin(kinds[0]) in (tuple, list):
+            return kinds[0]
+    return None
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str = "") -> None:
-    """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``."""
+    """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``.
+
+    A sequence field takes its values after the flag; one that may be None also takes ``none``."""
     for name, tp, _ in _fields(type(cfg)):
         value = getattr(cfg, name)
         path = f"{prefix}{name}"
         if _is_dataclass_type(tp):
             add_config_arguments(parser, value, prefix=path + ".")
             continue
-        origin = get_origin(tp)
+        optional = _optional_sequence(tp)
+        origin = get_origin(optional or tp)
         if origin in (tuple, list):
-            elem = get_args(tp)[0] if get_args(tp) else str
-            parser.add_argument(f"--{path}", nargs="*", type=_scalar_parser(elem), default=None,
-                                metavar=elem.__name__.upper(), help=f"(default: {' '.join(map(str, value)) or 'none'})")
+            elem = get_args(optional or tp)[0] if get_args(optional or tp) else str
+            parse = _scalar_parser(elem | None) if optional else _scalar_parser(elem)
+            shown = "none" if value is None else " ".join(map(str, value)) or "none"
+            parser.add_argument(f"--{path}", nargs="*", type=parse, default=None,
+                                metavar=elem.__name__.upper(), help=f"(default: {shown})")
         else:
             parser.add_argument(f"--{path}", type=_scalar_parser(tp), default=None, metavar="VALUE",
                                 help=f"(default: {value})")
@@ -259,8 +273,14 @@ def apply_overrides(cfg: Any, namespace: argparse.Namespace, prefix: str = "") -
         value = getattr(namespace, path, None)
         if value is None:
             continue
-        if get_origin(tp) in (tuple, list):
-            value = tuple(value) if get_origin(tp) is tuple else list(value)
+        seq = _optional_sequence(tp) or tp
+        if get_origin(seq) in (tuple, list):
+            if seq is not tp and value == [None]:
+                value = None  # --field none
+            elif None in value:
+                raise ValueError(f"--{path}: 'none' stands alone (the field is None), got {value}")
+            else:
+                value = tuple(value) if get_origin(seq) is tuple else list(value)
         setattr(cfg, name, value)
         changed.append(path)
     return changed
