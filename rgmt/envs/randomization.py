@@ -3,6 +3,11 @@
 Model parameters (foot friction, torso COM, link masses, PD gains) are drawn once per world when
 the env is built, as BeyondMimic does ("startup" events), so the step and reset paths stay free
 of model edits. Pushes overwrite the root velocity of the worlds whose push timer ran out.
+
+MuJoCo's derived constants (``body_subtreemass``, ``dof_invweight0`` ...; ``mj_setConst``) keep
+their nominal values: the dynamics read masses and inertias directly, and the constants only
+scale constraint softness. Measured: a G1 standing 0.5 s with every mass x1.1 moves its joints
+4e-5 rad differently with and without ``mj_setConst``.
 """
 
 from __future__ import annotations
