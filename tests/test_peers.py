@@ -253,6 +253,7 @@ def test_peer_flags_reach_the_peer(twist2):
                                           "--twist2.torque_limit", "none"]))
     assert peer.peer.config.physics_dt == 0.005 and peer.peer.model.opt.timestep == 0.005
     assert peer.peer.config.torque_limit is None
+    assert peer.peer.describe()["config"]["physics_dt"] == 0.005  # recorded with the results (metrics.json meta)
     (default,) = peers_from_args(_peer_args(["--peer", "twist2", "--peer-dir", str(TWIST2_DIR)]))
     assert default.peer.config == Twist2Config() and default.peer.model.opt.timestep == Twist2Config.physics_dt
 

@@ -30,6 +30,7 @@ linear velocity z and angular velocity x, y are not read by TWIST2.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -271,4 +272,4 @@ class Twist2(Peer):
         return ctrl
 
     def describe(self) -> dict:
-        return {**super().describe(), "onnx": self.onnx_path, "model": self.model_path}
+        return {**super().describe(), "onnx": self.onnx_path, "model": self.model_path, "config": dataclasses.asdict(self.config)}
