@@ -154,8 +154,8 @@ def preset_cpu(cfg: TrainConfig) -> None:
     0 / 1: 64.3 / 85.7 % success, 40.8 / 43.3 mm, and the policies fall on turn_in_place while
     turning (survival 52 / 63 % of it, E_yaw 12 / 20 deg), so it stays off; with yaw start noise
     ±0.5 rad as well, 71.4 % / 42.6 mm, the turn falls after 37 %. (TWIST2, without a heading
-    input, tracks the turn: 18.8 mm, 1.8 deg, in its own 1 ms physics; at rgmt's 5 ms step it does
-    not: 111.7 mm, 50.4 deg.) On turn_in_place alone, 280 iterations, none of these made the
+    input, tracks the turn: 18.8 mm, 1.8 deg, in its own 1 ms physics; at a 5 ms step only in part,
+    69.4 mm, 28.4 deg, and with rgmt's foot friction 0.6 as well not at all, 111.7 mm, 50.4 deg.) On turn_in_place alone, 280 iterations, none of these made the
     policy turn (success / MPJPE / E_yaw): elliptic friction cones (less foot creep,
     ``benchmarks/contact_creep.py``) 100 % / 95.4 mm / 35.2 deg; a 2.5 ms physics step 100 % /
     112.2 mm / 47.9 deg; a heading-assist curriculum (a yaw torque toward the reference heading,
