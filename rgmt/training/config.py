@@ -155,12 +155,14 @@ def preset_cpu(cfg: TrainConfig) -> None:
     turning (survival 52 / 63 % of it, E_yaw 12 / 20 deg), so it stays off; with yaw start noise
     ±0.5 rad as well, 71.4 % / 42.6 mm, the turn falls after 37 %. (TWIST2, without a heading
     input, tracks the turn: 18.8 mm, 1.8 deg, in its own 1 ms physics; at a 5 ms step only in part,
-    69.4 mm, 28.4 deg, and with rgmt's foot friction 0.6 as well not at all, 111.7 mm, 50.4 deg.) On turn_in_place alone, 280 iterations, none of these made the
-    policy turn (success / MPJPE / E_yaw): elliptic friction cones (less foot creep,
+    69.4 mm, 28.4 deg, and with rgmt's foot friction 0.6 as well not at all, 111.7 mm, 50.4 deg.)
+    On turn_in_place alone, 280 iterations, none of these made the policy turn (success / MPJPE
+    / E_yaw): elliptic friction cones (less foot creep,
     ``benchmarks/contact_creep.py``) 100 % / 95.4 mm / 35.2 deg; a 2.5 ms physics step 100 % /
     112.2 mm / 47.9 deg; a heading-assist curriculum (a yaw torque toward the reference heading,
     annealed away; not shipped) 100 % / 103.4 mm / 30.6 deg; and, as a diagnostic of the reward,
-    anchor-orientation sigma 0.8 instead of 0.4, 100 % / 108.4 mm / 40.7 deg.
+    anchor-orientation sigma 0.8 instead of 0.4, 100 % / 108.4 mm / 40.7 deg; nor did 1,024 envs
+    for 140 iterations (4x the batch, the samples of 560 iterations): 100 % / 93.7 mm / 35.0 deg.
     """
     cfg.run.num_envs = 256
     cfg.run.iterations = 280

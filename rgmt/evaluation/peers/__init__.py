@@ -19,7 +19,6 @@ __all__ = ["Peer", "PeerError", "ReferenceFrames", "evaluate_peer", "Twist2", "T
            "default_peer_dir", "make_peer", "resolve_peers", "add_peer_arguments", "peers_from_args"]
 
 PEERS = {"twist2": Twist2}
-PEER_CONFIGS = {"twist2": Twist2Config}  # each peer's config dataclass: one --NAME.FIELD flag per field
 
 
 def default_peer_dir(name: str) -> Path:
@@ -68,8 +67,8 @@ def add_peer_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--peer", action="append", default=[], choices=sorted(PEERS), help="a released tracker to evaluate beside (repeatable)")
     parser.add_argument("--peer-dir", action="append", default=[], metavar="PATH",
                         help="folder of the peer's files, one per --peer in the same order (default: $RGMT_PEERS_DIR/NAME or ../shared/peers/NAME)")
-    for name, cls in PEER_CONFIGS.items():
-        add_config_arguments(parser.add_argument_group(f"{name} (with --peer {name})"), cls(), prefix=f"{name}.")
+    for name, peer in PEERS.items():
+        add_config_arguments(parser.add_argument_group(f"{name} (with --peer {name})"), peer.config_type(), prefix=f"{name}.")
 
 
 def peers_from_args(args: argparse.Namespace) -> list[PeerUnderTest]:
@@ -77,8 +76,8 @@ def peers_from_args(args: argparse.Namespace) -> list[PeerUnderTest]:
     from rgmt.training.config import apply_overrides
 
     configs = {}
-    for name, cls in PEER_CONFIGS.items():
-        cfg = cls()
+    for name, peer in PEERS.items():
+        cfg = peer.config_type()
         changed = apply_overrides(cfg, args, prefix=f"{name}.")
         if changed and name not in args.peer:
             raise ValueError(f"{', '.join('--' + c for c in changed)} given without --peer {name}")

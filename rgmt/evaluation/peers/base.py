@@ -86,6 +86,7 @@ class Peer(ABC):
     """
 
     name: str = "peer"
+    config_type: type  # its config dataclass (constructor's ``config``): one --NAME.FIELD recipe flag per field
     physics_dt: float
     policy_dt: float
     reference_dt: float

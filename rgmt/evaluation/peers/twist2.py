@@ -222,6 +222,7 @@ class Twist2(Peer):
     """TWIST2 in its own MuJoCo setup (see the module docstring)."""
 
     name = "twist2"
+    config_type = Twist2Config
 
     def __init__(self, peer_dir: str | Path, config: Twist2Config | None = None, num_threads: int = 1):
         self.config = cfg = config or Twist2Config()
