@@ -158,6 +158,7 @@ class TrackingActorNet(nn.Module):
     # the tensordict key each input of ``embed``/``forward`` is read from
     INPUT_KEYS = {"history": K.PROPRIO_HISTORY, "window": K.COMMAND_WINDOW, "obs": K.ACTOR_PROPRIO,
                   "mask": K.COMMAND_WINDOW_MASK, "orientation": K.ACTOR_REF_ROOT_ORIENTATION}
+    REQUIRED_INPUTS = ("history", "window", "obs")  # the others are read only when the spec / export has them
 
     def __init__(
         self,
@@ -275,7 +276,7 @@ def make_actor_critic(
     cmd = make_command_encoder(command_encoder, cmd_dim, window_len, hist.out_dim, cfg)
     orientation_dim = int(obs_spec[K.ACTOR_REF_ROOT_ORIENTATION].shape[-1]) if K.ACTOR_REF_ROOT_ORIENTATION in spec_keys else 0
     net = TrackingActorNet(hist, cmd, obs_dim, cmd_dim, action_dim, cfg, orientation_dim=orientation_dim)
-    inputs = {name: key for name, key in net.INPUT_KEYS.items() if key in spec_keys or name in ("history", "window", "obs")}
+    inputs = {name: key for name, key in net.INPUT_KEYS.items() if key in spec_keys or name in net.REQUIRED_INPUTS}
     backbone = TensorDictModule(net, in_keys=inputs, out_keys=net.out_keys())
     scale = TensorDictModule(
         AddStateIndependentNormalScale(action_dim, scale_mapping="exp", init_value=cfg.init_log_std),

@@ -42,8 +42,8 @@ class DeterministicActor(nn.Module):
 
     @property
     def input_names(self) -> list[str]:
-        optional = {"mask": self.uses_mask, "orientation": self.uses_ref_root_orientation}
-        return [key for name, key in self.net.INPUT_KEYS.items() if optional.get(name, True)]
+        used = {"mask": self.uses_mask, "orientation": self.uses_ref_root_orientation}
+        return [key for name, key in self.net.INPUT_KEYS.items() if name in self.net.REQUIRED_INPUTS or used[name]]
 
     def forward(
         self,
