@@ -65,12 +65,24 @@ def subsets_from_manifest(clips: Sequence, manifest: dict[str, list[str]], path=
 
 
 def subsets_from_folders(clips: Sequence, roots: Sequence[str | Path]) -> list[str]:
-    """Subset per clip from the folder layout below the given ``--motions`` roots."""
-    resolved = [Path(r).resolve() for r in roots]
+    """Subset per clip from the folder layout below the given ``--motions`` roots; a motion-set
+    root (``split.json:validation``, :mod:`rgmt.motion.motion_sets`) names its clips' subset."""
+    from rgmt.motion.motion_sets import expand_motion_set, is_motion_set_spec
+    from rgmt.motion.selection import parse_motion_spec
+
+    named: dict[Path, str] = {}
+    for r in roots:
+        if is_motion_set_spec(r):
+            for entry in expand_motion_set(r):
+                named.setdefault(parse_motion_spec(entry).path.resolve(), str(r).rsplit(":", 1)[1])
+    resolved = [Path(r).resolve() for r in roots if not is_motion_set_spec(r)]
     out = []
     for c in clips:
         src = Path(c.source_path).resolve() if c.source_path else None
-        subset = None
+        subset = named.get(src)
+        if subset is not None:
+            out.append(subset)
+            continue
         for root in resolved:
             if src is None:
                 break

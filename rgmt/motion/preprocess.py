@@ -144,13 +144,13 @@ def expand_motion_paths(paths: str | Path | list[str | Path] | tuple) -> list[Pa
 
 
 def read_raw_motions(paths, source_fps: float | None = None, progress: bool = False) -> list[RawMotion]:
-    """Every motion in ``paths``: files, folders, or files with a frame range ``a.csv[START:END]``
-    (:mod:`rgmt.motion.selection`)."""
+    """Every motion in ``paths``: files, folders, files with a frame range ``a.csv[START:END]``
+    (:mod:`rgmt.motion.selection`) or named sets ``split.json:train`` (:mod:`rgmt.motion.motion_sets`)."""
     from rgmt.motion.formats import read_motion_file
+    from rgmt.motion.motion_sets import expand_motion_specs
     from rgmt.motion.selection import parse_motion_spec, slice_motion
 
-    if isinstance(paths, (str, Path)):
-        paths = [paths]
+    paths = expand_motion_specs(paths)
     jobs: list[tuple[Path, slice | None]] = []
     for spec in map(parse_motion_spec, paths):
         files = expand_motion_paths(spec.path)
