@@ -43,3 +43,14 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
         return torch.load(path, map_location=map_location, weights_only=False)
     except Exception as err:
         raise ValueError(f"{path}: not a readable rgmt checkpoint ({err})") from err
+
+
+def training_cost(ckpt: dict) -> tuple[int, float]:
+    """(samples collected, training hours) up to a checkpoint: iterations x envs x steps x ranks, and
+    the sum of its logged ``perf/iteration_s`` (so evaluation and idle time between sessions are not
+    counted)."""
+    cfg = ckpt["config"]
+    it = int(ckpt["iteration"])
+    samples = it * int(cfg["run"]["num_envs"]) * int(cfg["ppo"]["steps_per_env"]) * int(ckpt.get("world_size", 1))
+    times = ckpt.get("history", {}).get("perf/iteration_s", [])
+    return samples, sum(float(v) for step, v in times if int(step) <= it) / 3600.0

@@ -49,6 +49,9 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False, run_dir: str | Path | None = None,
                  overrides: dict | None = None):
         ckpt = load_checkpoint(resume) if resume else None
+        if ckpt is not None and not {"critic", "optimizer", "rng"} <= set(ckpt):
+            raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released policy "
+                             "(recipes/release.py) is for evaluation, play and export, and cannot be resumed")
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
             apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)

@@ -1,0 +1,164 @@
+"""Validation curve of a training run: its checkpoints on motions it never trained on.
+
+    python benchmarks/validation_curve.py --run runs/walk --motions recipes/splits/lafan1_walk.json:validation \\
+        --every 500 --peer twist2 --out runs/walk/validation
+    python benchmarks/validation_curve.py --plot runs/walk/validation/curve.csv --out docs/figures/walk_validation.png
+
+Every checkpoint ``RUN/checkpoints/iter_*.pt`` whose iteration is a multiple of ``--every`` is
+evaluated with the evaluator's protocol (``recipes/evaluate.py``: whole clips from frame 0 in
+segments of ``--segment-s`` seconds, ``--seeds`` noise seeds, falls as failures) on ``--motions``,
+and put against the samples and the training hours it took (summed from the run's own
+``perf/iteration_s``, so evaluation time is not training time). The run may still be training:
+rows already in ``OUT/curve.csv`` are kept and only new checkpoints are evaluated, so the same
+command extends the curve as the run goes on. The zero-residual policy and any ``--peer`` are
+evaluated once on the same segments (``OUT/baselines.json``) and drawn as horizontal lines.
+Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+import sys
+from pathlib import Path
+
+FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg")
+_ITER = re.compile(r"^iter_(\d+)\.pt$")
+
+
+def checkpoints(run: Path, every: int) -> list[tuple[int, Path]]:
+    """(iteration, path) of the run's kept checkpoints at multiples of ``every``, oldest first."""
+    found = []
+    for p in sorted((run / "checkpoints").glob("iter_*.pt")):
+        m = _ITER.match(p.name)
+        if m and int(m[1]) % every == 0:
+            found.append((int(m[1]), p))
+    return found
+
+
+def read_curve(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: (int(v) if k in ("iteration", "samples") else float(v)) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def write_curve(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        for r in sorted(rows, key=lambda r: r["iteration"]):
+            w.writerow({k: r[k] for k in FIELDS})
+
+
+def _row(aggregate: dict) -> dict:
+    return {k: float(aggregate[k]) for k in ("success", "survival", "mpjpe_mm", "heading_deg")}
+
+
+def evaluate_baselines(library, cfg, env_config, transforms_config, peers: list[str]) -> dict[str, dict]:
+    from rgmt.evaluation import ZeroResidualPolicy, evaluate, evaluate_peer
+    from rgmt.evaluation.peers import make_peer
+
+    out = {"zero-residual": _row(evaluate(ZeroResidualPolicy(), library, env_config, transforms_config, cfg).aggregate)}
+    for name in peers:
+        out[name] = _row(evaluate_peer(make_peer(name), library, cfg).aggregate)
+    return out
+
+
+def plot(curves: dict[str, list[dict]], baselines: dict[str, dict], out: Path, title: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = (("success", "success (%)", 100.0), ("survival", "survival (%)", 100.0), ("mpjpe_mm", "E_MPJPE (mm)", 1.0))
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), squeeze=False)
+    for r, (xkey, xlabel, xscale) in enumerate((("samples", "samples (millions)", 1e-6), ("train_hours", "training hours", 1.0))):
+        for c, (key, label, scale) in enumerate(metrics):
+            ax = axes[r, c]
+            for name, rows in curves.items():
+                rows = sorted(rows, key=lambda row: row["iteration"])
+                ax.plot([row[xkey] * xscale for row in rows], [row[key] * scale for row in rows], marker="o", ms=3, label=name)
+            for i, (name, b) in enumerate(baselines.items()):
+                ax.axhline(b[key] * scale, ls="--", lw=1, color=f"C{i + len(curves)}", label=name)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+            if key != "mpjpe_mm":
+                ax.set_ylim(-2, 102)
+    axes[0, 0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", help="run folder (holds checkpoints/iter_*.pt)")
+    p.add_argument("--motions", nargs="+", help="validation motions: files, folders or FILE.json:SET")
+    p.add_argument("--every", type=int, default=500, help="evaluate checkpoints at multiples of this iteration")
+    p.add_argument("--seeds", type=int, default=2, help="rollouts per segment (noise seeds 0..n-1)")
+    p.add_argument("--segment-s", type=float, default=10.0)
+    p.add_argument("--peer", action="append", default=[], help="released tracker drawn as a baseline (e.g. twist2)")
+    p.add_argument("--out", required=True, help="output folder (or PNG path with --plot)")
+    p.add_argument("--plot", nargs="+", metavar="CSV", help="only plot these curve.csv files (with baselines.json beside the first)")
+    p.add_argument("--title", default="")
+    args = p.parse_args(argv)
+
+    if args.plot:
+        curves = {Path(c).parent.name: read_curve(Path(c)) for c in args.plot}
+        bpath = Path(args.plot[0]).with_name("baselines.json")
+        baselines = json.loads(bpath.read_text()) if bpath.is_file() else {}
+        print(plot(curves, baselines, Path(args.out), args.title))
+        return 0
+    if not args.run or not args.motions:
+        p.error("--run and --motions are needed (or --plot)")
+
+    from rgmt.envs.tracking_env import make_library
+    from rgmt.evaluation import EvaluationConfig, evaluate, load_checkpoint_policy
+    from rgmt.training.checkpoint import load_checkpoint, training_cost
+
+    run, out = Path(args.run), Path(args.out)
+    todo = checkpoints(run, args.every)
+    if not todo:
+        p.error(f"{run}/checkpoints holds no iter_*.pt at multiples of {args.every}")
+    library = make_library(args.motions, "cpu")
+    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), progress=False)
+    curve_path = out / "curve.csv"
+    rows = read_curve(curve_path)
+    done = {r["iteration"] for r in rows}
+    print(f"{library}; {len(todo)} checkpoints at multiples of {args.every}, {len(done)} already in {curve_path}")
+    for it, path in todo:
+        if it in done:
+            continue
+        ckpt = load_checkpoint(path)
+        samples, hours = training_cost(ckpt)
+        pol = load_checkpoint_policy(path, library=library)
+        agg = evaluate(pol.actor, library, pol.config.env, pol.config.transforms, cfg).aggregate
+        rows.append({"iteration": it, "samples": samples, "train_hours": hours, **_row(agg)})
+        write_curve(curve_path, rows)
+        print(f"iter {it:6d}  {samples / 1e6:6.1f} M samples  {hours:5.2f} h  success {100 * agg['success']:5.1f} %  "
+              f"survival {100 * agg['survival']:5.1f} %  E_MPJPE {agg['mpjpe_mm']:6.1f} mm  E_yaw {agg['heading_deg']:5.1f} deg", flush=True)
+    bpath = out / "baselines.json"
+    baselines = json.loads(bpath.read_text()) if bpath.is_file() else {}
+    missing = [n for n in ["zero-residual", *args.peer] if n not in baselines]
+    if missing:
+        pol = load_checkpoint_policy(todo[-1][1], library=library)
+        baselines |= evaluate_baselines(library, cfg, pol.config.env, pol.config.transforms, [n for n in args.peer if n in missing])
+        bpath.write_text(json.dumps(baselines, indent=2))
+    for name, b in baselines.items():
+        print(f"{name:>14}: success {100 * b['success']:5.1f} %  survival {100 * b['survival']:5.1f} %  E_MPJPE {b['mpjpe_mm']:6.1f} mm  "
+              f"E_yaw {b['heading_deg']:5.1f} deg")
+    print(plot({run.name: rows}, baselines, out / "curve.png", args.title or f"{run.name} on {' '.join(args.motions)}"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

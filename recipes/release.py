@@ -1,0 +1,121 @@
+"""Release a trained tracker: a small checkpoint, its ONNX export and its evaluation tables, in one folder.
+
+    python recipes/release.py --checkpoint runs/walk/checkpoints/iter_008000.pt --out pretrained/g1_walk_lafan1 \\
+        --motions recipes/splits/lafan1_walk.json:train recipes/splits/lafan1_walk.json:validation --peer twist2
+
+Writes into ``OUT``:
+
+* ``policy.pt``: what every recipe taking ``--checkpoint`` reads (evaluate, play, export_onnx,
+  noise_sweep): the actor's weights and the full training config, plus where it came from
+  (source checkpoint and its sha256, iteration, samples, training hours). The optimiser, the
+  critic and the RNG states stay behind, so it is a fraction of a training checkpoint and cannot
+  be resumed;
+* ``policy.onnx`` and ``policy.json`` (metadata for the torch-free runner, ``recipes/export_onnx.py``
+  with its parity check), and the MuJoCo model files it was exported with;
+* ``evaluation/`` (``recipes/evaluate.py`` on ``--motions``: each ``FILE.json:SET`` is a subset of
+  the tables) and ``evaluation.md``: per subset, the policy against the zero-residual policy and
+  every ``--peer``, as Markdown tables for the model card.
+
+``--skip-evaluation`` only writes the policy files (e.g. to refresh them without re-running the
+evaluation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from datetime import date
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling recipes (export_onnx, evaluate)
+
+RELEASE_KEYS = ("config", "actor", "iteration", "world_size", "parameter_counts")
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def slim_checkpoint(source: Path, out: Path) -> dict:
+    """Write the release checkpoint (actor + config + provenance) and return its provenance."""
+    import torch
+
+    from rgmt.training.checkpoint import load_checkpoint, save_checkpoint, training_cost
+
+    ckpt = load_checkpoint(source)
+    missing = [k for k in ("config", "actor", "iteration") if k not in ckpt]
+    if missing:
+        raise ValueError(f"{source}: not an rgmt training checkpoint (no {', '.join(missing)})")
+    samples, hours = training_cost(ckpt)
+    provenance = {"source_checkpoint": str(source), "source_sha256": sha256(source), "iteration": int(ckpt["iteration"]),
+                  "samples": samples, "train_hours": round(hours, 3), "released": date.today().isoformat(),
+                  "torch": torch.__version__}
+    payload = {k: ckpt[k] for k in RELEASE_KEYS if k in ckpt} | {"release": provenance}
+    save_checkpoint(out, payload)
+    return provenance
+
+
+def markdown_tables(metrics: dict) -> str:
+    """One table per subset: every policy's success, survival and errors (the evaluator's metrics)."""
+    policies = metrics["policies"]
+    first = next(iter(policies.values()))
+    subsets = [*first["subsets"]] if first.get("subsets") else []
+    lines = []
+    for s in [*subsets, "all"]:
+        segs = None
+        lines += [f"**{s}**", "", "| policy | success | survival | E_MPJPE (mm) | E_MPKPE (mm) | E_yaw (deg) |", "|---|---|---|---|---|---|"]
+        for name, r in policies.items():
+            m = r["aggregate"] if s == "all" else r["subsets"].get(s)
+            if m is None:
+                continue
+            segs = m.get("segments", segs)
+            lines.append(f"| {name} | {100 * m['success']:.1f} % | {100 * m['survival']:.1f} % | {m['mpjpe_mm']:.1f} | "
+                         f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="training checkpoint to release")
+    p.add_argument("--out", required=True, help="release folder")
+    p.add_argument("--motions", nargs="+", default=None, help="evaluation motions (FILE.json:SET entries become subsets)")
+    p.add_argument("--peer", action="append", default=[], help="released tracker to compare with (e.g. twist2)")
+    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--skip-evaluation", action="store_true")
+    args = p.parse_args(argv)
+
+    import evaluate
+    import export_onnx
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    policy = out / "policy.pt"
+    provenance = slim_checkpoint(Path(args.checkpoint), policy)
+    export_argv = ["--checkpoint", str(policy), "--out", str(out), "--no-torchscript"]
+    if args.motions:
+        export_argv += ["--motions", *args.motions]
+    export_onnx.main(export_argv)
+    if not args.skip_evaluation:
+        eval_argv = ["--checkpoint", str(policy), "--zero-policy", "--out", str(out / "evaluation"), "--seeds", str(args.seeds), "--quiet"]
+        for name in args.peer:
+            eval_argv += ["--peer", name]
+        if args.motions:
+            eval_argv += ["--motions", *args.motions]
+        evaluate.main(eval_argv)
+        metrics = json.loads((out / "evaluation" / "metrics.json").read_text())
+        (out / "evaluation.md").write_text(markdown_tables(metrics))
+    (out / "release.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    sizes = {f.name: f.stat().st_size for f in out.iterdir() if f.is_file()}
+    print(f"released {out}: " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sorted(sizes.items())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
