@@ -54,10 +54,13 @@ class G1TrackingGymEnv(gymnasium.Env):
         motions: as for :class:`G1TrackingEnv` (``None``: the bundled clips; a MotionLibrary; a saved
             library ``.pt``; motion files or folders).
         config: a :class:`G1TrackingEnvConfig` (defaults to the training config).
-        model_path, model: a custom G1 MJCF path or ``MjModel``.
+        model_path: a custom G1 MJCF path.
+        model: a custom G1 ``MjModel`` (instead of ``model_path``).
         seed: initial seed of the env's generator (``reset(seed=...)`` overrides it).
         render_mode: ``None`` or ``"rgb_array"`` (offscreen frames with the reference as a ghost).
-        width, height, camera: passed to :class:`rgmt.viz.render.RolloutRenderer`.
+        width: frame width, passed to :class:`rgmt.viz.render.RolloutRenderer`.
+        height: frame height, passed on likewise.
+        camera: the camera, passed on likewise.
         device: torch device of the underlying env (observations are returned as numpy either way).
     """
 

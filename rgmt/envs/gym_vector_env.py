@@ -67,7 +67,11 @@ class G1TrackingVectorEnv(VectorEnv):
 
     Args:
         num_envs: robots simulated together.
-        motions, config, model_path, model, device: as for :class:`G1TrackingEnv`.
+        motions: as for :class:`G1TrackingEnv`.
+        config: as for :class:`G1TrackingEnv`.
+        model_path: as for :class:`G1TrackingEnv`.
+        model: as for :class:`G1TrackingEnv`.
+        device: as for :class:`G1TrackingEnv`.
         seed: initial seed (``reset(seed=...)`` overrides it).
         observations: ``"raw"`` or ``"paper"`` (the paper's transform stack on top).
         transforms_config: a :class:`rgmt.transforms.TransformsConfig` for ``"paper"``.

@@ -52,8 +52,9 @@ class MLPEncoder(nn.Module):
     Args:
         frames: ``"all"`` (flatten every frame), ``"last"`` (newest frame only), ``"center"`` (the
             middle frame, i.e. g_t of a window g_{t-L..t+L}), or an int index.
-        mask: optional ``[..., T]`` bool given to ``forward``; False frames are zeroed before the
-            MLP, so padding never leaks its (arbitrary) contents into the embedding.
+
+    ``forward(x, mask=None)`` takes an optional ``[..., T]`` bool mask; False frames are zeroed
+    before the MLP, so padding never leaks its (arbitrary) contents into the embedding.
     """
 
     def __init__(

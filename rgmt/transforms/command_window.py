@@ -54,8 +54,10 @@ class CommandWindow(RootOnlyOutputs, Transform):
         half_length: L; the window has 2L+1 frames (the paper: L = 10, 21 frames).
         lookahead: ``None`` for the full window, or the newest available offset in streaming
             mode (see the module docstring).
-        clip_key, frame_key: where the env writes the clip index and frame (int64).
-        out_key, mask_key: outputs; ``mask_key=None`` writes no mask.
+        clip_key: where the env writes the clip index (int64).
+        frame_key: where the env writes the frame within the clip (int64).
+        out_key: the window output.
+        mask_key: the mask output; ``None`` writes no mask.
         field: library frame field to gather (default ``"command"``).
         root_only: store the window only at the root of collected steps (see
             :mod:`rgmt.transforms.history`).

@@ -191,8 +191,9 @@ class RolloutRenderer:
 
     Args:
         env: a :class:`~rgmt.envs.G1TrackingEnv`, or a ``TransformedEnv`` / gym env around one.
-        width, height: frame size in pixels (at most the model's offscreen buffer,
+        width: frame width in pixels (at most the model's offscreen buffer,
             ``<visual><global offwidth offheight>``; the bundled G1 scene allows 640x480 by default).
+        height: frame height in pixels (the same bound).
         camera: ``"tracking"`` (the model's camera of that name if it has one, else the free follow
             camera), ``"follow"`` / ``None`` (a free camera aimed at the pelvis, see ``distance``,
             ``azimuth``, ``elevation``), another camera name, or a camera id.
