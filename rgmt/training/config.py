@@ -98,71 +98,22 @@ def preset_smoke(cfg: TrainConfig) -> None:
 
 
 def preset_cpu(cfg: TrainConfig) -> None:
-    """The default: about 15 minutes on 2 CPU cores with the bundled clips.
+    """The default: 12 to 14 minutes on 2 CPU cores with the bundled clips.
 
-    The paper's architecture at half width (n_embd 64; the learner's forward/backward pass is what
-    limits a CPU run), 256 envs, 280 iterations, and an initial action std of 0.3 instead of
-    BeyondMimic's 1.0: with std 1 the action-rate penalty (-0.1 |a_t - a_t-1|^2, ~ -5.8 per step
-    at std 1) outweighs the whole tracking reward (at most +5), the per-step reward is negative
-    and, at this sample budget, PPO learns to end episodes sooner (measured: episode length 50 ->
-    29 steps over 80 iterations).
+    What it changes from the paper / BeyondMimic, and why (one line each; the runs that decided
+    them are in ``docs/results/cpu-preset.md``):
 
-    What makes it learn faster at 6,144 samples per iteration (measured with
-    ``benchmarks/time_to_track.py``, bundled clips, the final evaluation's protocol, 1 torch
-    thread, success / survival / MPJPE; zero-residual policy 0 % / 17.9 % / 54.4 mm):
-
-    * ``ppo.target_kl`` 0.05 instead of 0.01. The KL of a Gaussian policy grows as 1/std^2 for the
-      same change of its mean, so at std 0.3 the paper's 0.01 allows ~1/11 of the mean step it
-      allows at BeyondMimic's std 1; the adaptive schedule then held the lr near 1e-4. At 200
-      iterations: 0.01: 0 % / 34.1 % / 55.9 mm; 0.05: 7.1 % / 48.9 % / 57.4 mm (lr ~4-6e-4); 0.1:
-      28.6 % success at 150 iterations but 0 % / 28.0 % at 200 (unstable).
-    * ``env.fall_recovery.probability`` 0.05 instead of the paper's 0.15. A recovery episode lasts
-      its 3 s window while an early tracking episode falls within ~0.6 s, so at 15 % of resets
-      recovery episodes took 37 % of all samples (recovered in 2 % of cases) before the policy could
-      track at all. With target_kl 0.05: 0.15 gives 7.1 % / 48.9 % / 57.4 mm; 0.05 gives 50.0 % /
-      79.3 % / 48.9 mm; phasing 0.15 in from 30 % to 80 % of training
-      (``--curriculum.recovery_start_progress 0.3 --curriculum.recovery_full_progress 0.8``)
-      35.7 % / 65.4 % / 51.9 mm; no fall recovery at all (the ablation recipe) 64.3 % / 82.7 % /
-      43.1 mm. The ``paper`` preset keeps 0.15.
-    * ``env.reset.adaptive_sampling`` (BeyondMimic's failure-weighted start bins): at 200
-      iterations 64.3 % / 83.1 % / 43.9 mm (seed 0; squat 0 -> 100 %) and 92.9 % / 96.1 % / 49.1 mm
-      (seed 1) against 50.0 % / 79.3 % / 48.9 mm with uniform starts (seed 0).
-    * ``ppo.epochs`` 2 (BeyondMimic: 5; this preset had 3): a third of each update's time is saved (the update was 1.73 s of
-      a 3.5 s iteration with 3 epochs, ``benchmarks/update_profile.py``) and at 200 iterations 2
-      epochs did as well as 3 (64.3 % / 82.2 % / 57.9 mm vs 50.0 % / 79.3 % / 48.9 mm, uniform
-      starts); an iteration now takes ~2.4 s instead of 3.5 s on 2 quiet cores, so 280 iterations
-      take less time than 200 did.
-
-    Tried and not kept: ``torch.compile`` of the actor (forward+backward 1.06x faster after a 39 s
-    compile); std 0.2 with target KL 0.11 (0 % / 34.9 % / 65.7 mm at 200); 12 steps per env for
-    400 iterations (71.4 % / 84.1 % / 49.2 mm at 400 but 0 % / 21.5 % at 300); annealing the KL
-    target to 0.01 over the last 30 % (``--ppo.target_kl_end``; 21.4 % / 50.8 % / 59.7 mm at 200).
-    At this budget a snapshot's success swings widely from one evaluation to the next (e.g. 20.6 %
-    survival at 150 iterations, 96.1 % at 200 in one run): compare settings on several seeds.
-
-    Aimed at the heading (E_yaw: the policies do not turn on ``turn_in_place``) and not kept, one
-    seed each at 280 iterations, 1 thread (success / survival / MPJPE / E_yaw; this preset's own
-    1-thread run: 57.1 % / 81.8 % / 63.6 mm): no yaw start noise (``--env.reset.rot_yaw 0
-    --env.reset.ang_vel_yaw 0``) 100 % / 100 % / 57.0 mm / 11.5 deg, still 54 deg on the turn;
-    ``--ppo.entropy_coeff 0.001`` (the std then falls 0.30 -> 0.27 instead of rising to 0.32)
-    78.6 % / 89.3 % / 65.7 mm / 9.8 deg; half the starts uniform instead of 10 %
-    (``--env.reset.adaptive_uniform_ratio 0.5``), seeds 0 / 1 / 2: 85.7 / 85.7 / 57.1 % success,
-    46.3 / 53.4 / 48.9 mm, 5.0 / 14.1 / 3.8 deg. Each policy either falls on turn_in_place while
-    turning (E_yaw 12-16 deg before the fall) or stays up without turning (47-54 deg). Seed 0
-    trained on to 560 iterations still does not turn (49 deg) and ends at 60.4 mm instead of 51.4.
-    The heading-error input (``--transforms.ref_root_orientation true``, not in the paper), seeds
-    0 / 1: 64.3 / 85.7 % success, 40.8 / 43.3 mm, and the policies fall on turn_in_place while
-    turning (survival 52 / 63 % of it, E_yaw 12 / 20 deg), so it stays off; with yaw start noise
-    ±0.5 rad as well, 71.4 % / 42.6 mm, the turn falls after 37 %. (TWIST2, without a heading
-    input, tracks the turn: 18.8 mm, 1.8 deg, in its own 1 ms physics; at a 5 ms step only in part,
-    69.4 mm, 28.4 deg, and with rgmt's foot friction 0.6 as well not at all, 111.7 mm, 50.4 deg.)
-    On turn_in_place alone, 280 iterations, none of these made the policy turn (success / MPJPE
-    / E_yaw): elliptic friction cones (less foot creep,
-    ``benchmarks/contact_creep.py``) 100 % / 95.4 mm / 35.2 deg; a 2.5 ms physics step 100 % /
-    112.2 mm / 47.9 deg; a heading-assist curriculum (a yaw torque toward the reference heading,
-    annealed away; not shipped) 100 % / 103.4 mm / 30.6 deg; and, as a diagnostic of the reward,
-    anchor-orientation sigma 0.8 instead of 0.4, 100 % / 108.4 mm / 40.7 deg; nor did 1,024 envs
-    for 140 iterations (4x the batch, the samples of 560 iterations): 100 % / 93.7 mm / 35.0 deg.
+    * half width (``n_embd`` 64), 256 envs, 280 iterations: on a CPU the learner's
+      forward/backward pass limits the run;
+    * initial action std 0.3 instead of 1.0: at std 1 the action-rate penalty outweighs the whole
+      tracking reward and PPO learns to end episodes sooner;
+    * ``ppo.target_kl`` 0.05 instead of 0.01: the KL grows as 1/std^2, so at std 0.3 the paper's
+      target held the learning rate near 1e-4;
+    * ``env.fall_recovery.probability`` 0.05 instead of 0.15: at 15 % recovery episodes took 37 %
+      of the samples before the policy could track at all (the ``paper`` preset keeps 0.15);
+    * ``env.reset.adaptive_sampling`` on: BeyondMimic's failure-weighted starts learned faster;
+    * ``ppo.epochs`` 2 instead of 5: as good as 3 at 200 iterations and a third of the update's
+      time saved, which buys the 280 iterations.
     """
     cfg.run.num_envs = 256
     cfg.run.iterations = 280
