@@ -10,10 +10,10 @@ rate that grows with the torque. Printed: the feet's mean yaw drift (degrees) fo
 (pyramidal cones, 5 ms step) and for two variants, with the ratio to rgmt's.
 
 Why it matters: a policy trained where the stance foot creeps can rely on it (or be defeated by
-it) when turning; ``turn_in_place`` is where rgmt's policies fail (README, "What a CPU run
-shows"). Measured on this 2-core machine: 2 / 5 / 8 N m creep 3.0 / 10.2 / 20.0 deg/s with
+it) when turning; ``turn_in_place`` is where rgmt's policies fail (docs/results/turn.md).
+Measured on this 2-core machine: 2 / 5 / 8 N m creep 3.0 / 10.2 / 20.0 deg/s with
 rgmt's scene, 0.4 / 0.9 / 1.5 deg/s with elliptic cones, 0.4 / 1.0 / 1.8 deg/s at a 2.5 ms step.
-Training ``turn_in_place`` alone with either variant did not make the policy turn (README).
+Training ``turn_in_place`` alone with either variant did not make the policy turn (docs/results/turn.md).
 """
 
 from __future__ import annotations

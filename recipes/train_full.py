@@ -4,7 +4,7 @@ command encoder + fall-recovery curriculum.
     python recipes/train_full.py                      # cpu preset, bundled clips, minutes
     python recipes/train_full.py --preset paper --motions data/ --device cuda
     python recipes/train_full.py --device cuda --env-device cpu   # MuJoCo on the CPU, learner on the GPU
-    torchrun --standalone --nproc_per_node 4 recipes/train_full.py --preset paper --device cuda   # 4 GPUs (README: Scaling out)
+    torchrun --standalone --nproc_per_node 4 recipes/train_full.py --preset paper --device cuda   # 4 GPUs (docs/guides/scaling.md)
     python recipes/train_full.py --help               # every config field is a flag
 """
 

@@ -6,24 +6,17 @@ frames with impossible speeds, fragments too short to track and the same take tw
 below reports what it found with numbers and frame indices, so a dropped clip can be fixed or
 argued with.
 
-=======================  ========  =====================================================================
-code                     severity  rule (defaults in :class:`QCConfig`)
-=======================  ========  =====================================================================
-``non_finite``           fail      any NaN/inf in a per-frame field
-``too_short``            fail      duration < 1.0 s
-``joint_limit``          fail      a joint beyond its range by > 0.10 rad (warn above 0.02 rad);
-                                   joints padded by a 23-DoF source are excluded
-``ground_penetration``   fail      lowest foot-sole point < -5 cm for >= 0.1 s of frames in total
-                                   (warn below -2.5 cm)
-``body_penetration``     warn      lowest point of a non-foot body (collision capsules) < -5 cm for
-                                   >= 0.1 s; hands, knees and the pelvis legitimately touch the floor
-                                   when kneeling or lying, and mocap of those phases is imprecise
-``floating``             fail      lowest point of the whole body > 10 cm for > 0.5 s continuously
-                                   (longer than any plausible flight phase of a jump)
-``joint_velocity``       fail      |joint velocity| > 1.5 x the motor's velocity limit (or > 60 rad/s)
-``root_velocity``        fail      pelvis linear speed > 8 m/s or angular speed > 15 rad/s
-``duplicate``            fail      near-duplicate of an earlier/longer clip (:func:`check_clips`)
-=======================  ========  =====================================================================
+| code | severity | rule (defaults in :class:`QCConfig`) |
+| --- | --- | --- |
+| ``non_finite`` | fail | any NaN/inf in a per-frame field |
+| ``too_short`` | fail | duration < 1.0 s |
+| ``joint_limit`` | fail | a joint beyond its range by > 0.10 rad (warn above 0.02 rad); joints padded by a 23-DoF source are excluded |
+| ``ground_penetration`` | fail | lowest foot-sole point < -5 cm for >= 0.1 s of frames in total (warn below -2.5 cm) |
+| ``body_penetration`` | warn | lowest point of a non-foot body (collision capsules) < -5 cm for >= 0.1 s; hands, knees and the pelvis legitimately touch the floor when kneeling or lying, and mocap of those phases is imprecise |
+| ``floating`` | fail | lowest point of the whole body > 10 cm for > 0.5 s continuously (longer than any plausible flight phase of a jump) |
+| ``joint_velocity`` | fail | abs(joint velocity) > 1.5 x the motor's velocity limit (or > 60 rad/s) |
+| ``root_velocity`` | fail | pelvis linear speed > 8 m/s or angular speed > 15 rad/s |
+| ``duplicate`` | fail | near-duplicate of an earlier/longer clip (:func:`check_clips`) |
 
 Lowest points are rotation-aware: the foot sole is the lowest corner of
 :data:`rgmt.robot.g1.FOOT_SOLE_CORNERS` (as :func:`rgmt.motion.kinematics.lowest_foot_point`), other

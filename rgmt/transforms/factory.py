@@ -58,7 +58,7 @@ class TransformsConfig:
     # Not in the paper: the actor also observes the reference root orientation in the robot root
     # frame, i.e. its heading error (BeyondMimic's actor reads the same of its torso anchor,
     # motion_anchor_ori_b, with ±0.05 noise). The paper's g_t holds no heading, so its policies
-    # can only turn open-loop (README, turn_in_place).
+    # can only turn open-loop (docs/results/turn.md).
     ref_root_orientation: bool = False
     ref_root_orientation_noise: float = 0.05
     root_only: bool = False  # True: actor-only outputs stored once per collected step (the trainer's layout)

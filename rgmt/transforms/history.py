@@ -3,44 +3,34 @@
 Design (memory)
 ---------------
 :class:`~torchrl.envs.transforms.CatFrames` keeps a ring buffer inside the transform and writes
-the stacked frames at every step into ``("next", out_key)``; ``step_mdp`` promotes that entry to
-the root of the following step, so a collected rollout stores every history **twice**: at the
-root of step ``t+1`` and in ``"next"`` of step ``t``. For the paper's 10 × 93 float32 history
-that is 7,440 bytes per environment step, more than everything else the env writes.
-
+the stacked frames into ``("next", out_key)``; ``step_mdp`` promotes that entry to the root of the
+following step, so a collected rollout stores every history **twice**. For the paper's 10 × 93
+float32 history that is 7,440 bytes per environment step, more than everything else the env writes.
 :class:`ProprioHistory` is built differently:
 
-* **No internal buffer.** The history at ``t+1`` is computed from the history at the root of the
-  step's input (``t``) and the newest observation in ``"next"``: ``cat(h_t[1:], o_{t+1})``. The
-  transform holds no state, so partial resets, ``env.to(device)`` and cloning need no
-  bookkeeping; a root without a history (a hand-made tensordict) starts a fresh
-  one.
-* **Root only in collected data** (``root_only=True``; off by default, on in the trainer's stack,
-  ``TransformsConfig(root_only=True)``). After ``step_mdp`` has
-  carried ``("next", out_key)`` to the root of the next step, the transform drops it from the
-  post-step tensordict that collectors and ``env.rollout`` store (TorchRL's
-  ``_post_step_mdp_hooks``), and :meth:`transform_fake_tensordict` drops it from the layout a
-  ``Collector`` preallocates its storage from. Each history is stored once.
-  The policy reads the root at every step; PPO/GAE only read ``("next", ...)`` for critic inputs,
-  which are clean and never include the history. A plain ``env.step(td)`` still returns the
-  history in ``"next"``; only what is *stored* by ``rollout``/collectors is trimmed. Keep
+* **No internal buffer.** The history at ``t+1`` is ``cat(h_t[1:], o_{t+1})``, from the history at
+  the root of the step's input and the newest observation in ``"next"``. The transform holds no
+  state, so partial resets, ``env.to(device)`` and cloning need no bookkeeping; a root without a
+  history (a hand-made tensordict) starts a fresh one.
+* **Root only in collected data** (``root_only=True``, the trainer's ``TransformsConfig``; off by
+  default). After ``step_mdp`` has carried ``("next", out_key)`` to the root, the transform drops
+  it from what collectors and ``env.rollout`` store (TorchRL's ``_post_step_mdp_hooks``) and from
+  the layout a ``Collector`` preallocates (:meth:`transform_fake_tensordict`), so each history is
+  stored once. The policy reads the root; PPO/GAE read ``"next"`` only for the critic's clean
+  inputs. A plain ``env.step(td)`` still returns the history in ``"next"``. Keep
   ``root_only=False`` for TorchRL's usual layout (e.g. a critic that reads the history).
-  ``torchrl.envs.utils.check_env_specs`` insists on every observation key in ``"next"`` of the
-  stored rollout, so run it inside :func:`torchrl_layout` (which switches ``root_only`` off for
-  the duration). The hook does not run inside ``SerialEnv``/``ParallelEnv`` workers, so a
-  root-only transform refuses to be built into one (TorchRL's ``_check_batched_worker_compat``):
-  put it outside the batched env. With ``root_only=False`` the transforms work inside workers
-  (the history is computed from the root each worker receives). TorchRL's ``env.rollout(...,
-  break_when_any_done=False)`` runs its *last* step with a plain ``env.step``, so that one step
-  keeps its ``"next"`` outputs and the rollout comes back as a lazy stack; collectors,
-  ``step_and_maybe_reset`` loops and ``rollout(break_when_any_done=True)`` store all steps alike.
+* **TorchRL's checks and workers.** ``torchrl.envs.utils.check_env_specs`` wants every observation
+  key in ``"next"``: run it inside :func:`torchrl_layout`. The hook does not run inside
+  ``SerialEnv``/``ParallelEnv`` workers, so a root-only transform refuses to be built into one;
+  with ``root_only=False`` the transforms work inside workers. ``env.rollout(...,
+  break_when_any_done=False)`` runs its last step with a plain ``env.step``, so that step keeps
+  its ``"next"`` outputs (the rollout comes back as a lazy stack); collectors store all alike.
 
 Padding
 -------
 After a reset (full or partial, via ``"_reset"``) the history of the reset rows is refilled:
 ``padding="same"`` (default) repeats the reset observation K+1 times (as ``CatFrames``'s
-``"same"``), ``padding="zeros"`` puts zeros in the K older slots. Only reset rows change: TorchRL
-merges the rows of the reset tensordict selected by ``"_reset"`` into the running data.
+``"same"``), ``padding="zeros"`` puts zeros in the K older slots. Only reset rows change.
 """
 
 from __future__ import annotations
