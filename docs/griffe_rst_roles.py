@@ -4,17 +4,22 @@
 documents it and plain code otherwise (an *optional* autorefs reference, so an object the site
 does not document never breaks ``mkdocs build --strict``). A role's relative target is looked up
 from the docstring's module. A line ending in ``::`` (a reStructuredText literal block) ends in
-``:`` instead; the indented block below it renders as code in Markdown too.
+``:`` instead; the indented block below it renders as code in Markdown too. A page named in
+a docstring as ````docs/results/cpu-preset.md```` becomes a link to that page when it exists (MkDocs
+then checks the link like any other).
 """
 
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import griffe
 
 _ROLE = re.compile(r":(?:py:)?(class|func|meth|mod|data|attr|obj|exc):`(~?)([^`<>]+?)`")
 _LITERAL = re.compile(r"(\S)::[ \t]*$", re.MULTILINE)
+_PAGE = re.compile(r"``docs/([\w/.-]+?)\.md(#[\w-]+)?``")
+_DOCS = Path(__file__).resolve().parent
 
 
 def _rewrite(text: str, module: str) -> str:
@@ -25,7 +30,15 @@ def _rewrite(text: str, module: str) -> str:
         identifier = target if target.split(".", 1)[0] in {"rgmt", "torchrl", "tensordict", "torch", "gymnasium", "mujoco", "numpy"} else f"{module}.{target}"
         return f'<autoref identifier="{identifier}" optional><code>{label}</code></autoref>'
 
+    def page(match: re.Match) -> str:
+        path, anchor = match.group(1), match.group(2) or ""
+        if not (_DOCS / f"{path}.md").is_file():
+            return match.group(0)
+        url = f"../{path}.md{anchor}"  # relative to docs/api/*.md; MkDocs checks and rewrites it
+        return f"[`docs/{path}.md{anchor}`]({url})"
+
     text = _ROLE.sub(role, text)
+    text = _PAGE.sub(page, text)
     return _LITERAL.sub(r"\1:", text)
 
 
