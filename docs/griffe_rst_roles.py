@@ -22,13 +22,32 @@ _PAGE = re.compile(r"``docs/([\w/.-]+?)\.md(#[\w-]+)?``")
 _DOCS = Path(__file__).resolve().parent
 
 
-def _rewrite(text: str, module: str) -> str:
+_EXTERNAL = {"rgmt", "torchrl", "tensordict", "torch", "gymnasium", "mujoco", "mujoco_warp", "numpy", "onnxruntime"}
+
+
+def _resolve(obj: griffe.Object, target: str) -> str:
+    """The full path of a role's target, looked up as Python would from where the docstring is."""
+    if target.startswith("."):  # Sphinx's module-relative form
+        return f"{obj.module.path}.{target.lstrip('.')}"
+    first, _, rest = target.partition(".")
+    if first in _EXTERNAL:
+        return target
+    scope = obj if obj.kind in (griffe.Kind.CLASS, griffe.Kind.MODULE) else obj.parent
+    while scope is not None:
+        member = scope.members.get(first)
+        if member is not None:
+            base = member.target_path if member.is_alias else member.path
+            return f"{base}.{rest}" if rest else base
+        scope = scope.parent
+    return f"{obj.module.path}.{target}"
+
+
+def _rewrite(obj: griffe.Object, text: str) -> str:
     def role(match: re.Match) -> str:
         _, tilde, target = match.groups()
         target = target.strip().rstrip("()")
-        label = target.rsplit(".", 1)[-1] if tilde else target
-        identifier = target if target.split(".", 1)[0] in {"rgmt", "torchrl", "tensordict", "torch", "gymnasium", "mujoco", "numpy"} else f"{module}.{target}"
-        return f'<autoref identifier="{identifier}" optional><code>{label}</code></autoref>'
+        label = target.rsplit(".", 1)[-1] if tilde else target.lstrip(".")
+        return f'<autoref identifier="{_resolve(obj, target)}" optional><code>{label}</code></autoref>'
 
     def page(match: re.Match) -> str:
         path, anchor = match.group(1), match.group(2) or ""
@@ -42,7 +61,15 @@ def _rewrite(text: str, module: str) -> str:
     return _LITERAL.sub(r"\1:", text)
 
 
+def _objects(obj: griffe.Object):
+    yield obj
+    for member in obj.members.values():
+        if not member.is_alias:
+            yield from _objects(member)
+
+
 class RstRoles(griffe.Extension):
-    def on_instance(self, *, node, obj: griffe.Object, agent, **kwargs) -> None:  # griffe >= 1.0
-        if obj.docstring is not None:
-            obj.docstring.value = _rewrite(obj.docstring.value, obj.module.path)
+    def on_package(self, *, pkg: griffe.Module, **kwargs) -> None:
+        for obj in _objects(pkg):
+            if obj.docstring is not None:
+                obj.docstring.value = _rewrite(obj, obj.docstring.value)

@@ -124,6 +124,9 @@ class WarpSimConfig:
 
 @dataclass
 class G1TrackingEnvConfig:
+    """Everything :class:`~rgmt.envs.G1TrackingEnv` is built from: simulator, action, reward,
+    terminations, resets, fall recovery and domain randomisation (each a flag ``--env.FIELD``)."""
+
     decimation: int = g1.DECIMATION  # physics steps per control step (never "frame_skip")
     # simulator backend (rgmt.envs.sim.SIM_BACKENDS): "mujoco" steps all worlds in MuJoCo's C thread
     # pool (mujoco.batch); "mujoco_threads" is the reference (mj_step per world from Python threads)

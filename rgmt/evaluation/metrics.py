@@ -32,22 +32,26 @@ def _masked_mean(err: Tensor, mask: Tensor | None) -> Tensor:
 
 
 def mpjpe(body_pos: Tensor, ref_body_pos: Tensor, root: int = 0, mask: Tensor | None = None) -> Tensor:
+    """E_MPJPE (mm): body-position error after subtracting each frame's root position."""
     rel = body_pos - body_pos[..., root : root + 1, :]
     ref_rel = ref_body_pos - ref_body_pos[..., root : root + 1, :]
     return 1000.0 * _masked_mean((rel - ref_rel).norm(dim=-1), mask)
 
 
 def mpkpe(body_pos: Tensor, ref_body_pos: Tensor, mask: Tensor | None = None) -> Tensor:
+    """E_MPKPE (mm): global position error."""
     return 1000.0 * _masked_mean((body_pos - ref_body_pos).norm(dim=-1), mask)
 
 
 def velocity_error(body_pos: Tensor, ref_body_pos: Tensor, mask: Tensor | None = None) -> Tensor:
+    """E_vel (mm/frame): error of the per-frame displacements."""
     d = (body_pos[1:] - body_pos[:-1]) - (ref_body_pos[1:] - ref_body_pos[:-1])
     m = None if mask is None else mask[1:] & mask[:-1]
     return 1000.0 * _masked_mean(d.norm(dim=-1), m)
 
 
 def acceleration_error(body_pos: Tensor, ref_body_pos: Tensor, mask: Tensor | None = None) -> Tensor:
+    """E_acc (mm/frame²): error of the second differences."""
     acc = body_pos[2:] - 2 * body_pos[1:-1] + body_pos[:-2]
     ref_acc = ref_body_pos[2:] - 2 * ref_body_pos[1:-1] + ref_body_pos[:-2]
     m = None if mask is None else mask[2:] & mask[1:-1] & mask[:-2]

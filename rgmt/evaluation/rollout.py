@@ -63,6 +63,8 @@ class EvaluationConfig:
 
 @dataclass(frozen=True)
 class Segment:
+    """One evaluated stretch of a clip: it starts from the reference state of frame ``start``."""
+
     clip: int
     start: int  # first frame (the reset state)
     steps: int  # control steps tracked (frames start+1 .. start+steps)

@@ -101,6 +101,7 @@ class ModelConfig:
 
 
 def make_history_encoder(name: str, obs_dim: int, num_frames: int, cfg: ModelConfig) -> nn.Module:
+    """The history encoder named ``name`` (:data:`HISTORY_ENCODERS`), sized by ``cfg``."""
     if name == "causal_transformer":
         return CausalHistoryEncoder(
             obs_dim, num_frames, cfg.n_embd, cfg.history_heads, cfg.history_layers,
@@ -120,6 +121,7 @@ def make_history_encoder(name: str, obs_dim: int, num_frames: int, cfg: ModelCon
 def make_command_encoder(
     name: str, cmd_dim: int, num_frames: int, history_dim: int, cfg: ModelConfig
 ) -> nn.Module:
+    """The command encoder named ``name`` (:data:`COMMAND_ENCODERS`), sized by ``cfg``."""
     if name == "cross_attention":
         return CrossAttentionCommandEncoder(
             cmd_dim, num_frames, cfg.n_embd, cfg.command_heads, history_dim, cfg.command_token_hidden,

@@ -7,6 +7,8 @@ from dataclasses import asdict, dataclass
 
 @dataclass
 class CurriculumConfig:
+    """How the fall-recovery assist force and the share of recovery starts change over training."""
+
     # The paper anneals the fall-recovery assist force linearly to a negligible level.
     assist_start: float = 1.0
     assist_end: float = 0.0

@@ -58,6 +58,8 @@ class ArchitectureConfig:
 
 @dataclass
 class TrainConfig:
+    """A whole training run: one section per component, each field a flag ``--SECTION.FIELD``."""
+
     run: RunConfig = field(default_factory=RunConfig)
     arch: ArchitectureConfig = field(default_factory=ArchitectureConfig)
     env: G1TrackingEnvConfig = field(default_factory=G1TrackingEnvConfig)

@@ -46,6 +46,10 @@ def default_run_dir(name: str) -> Path:
 
 
 class Trainer:
+    """One training run: the env, transforms and actor-critic a :class:`TrainConfig` describes, a
+    torchrl ``Collector``, GAE and PPO, with checkpoints, logging and a final evaluation in the run
+    folder. ``Trainer(cfg).train()`` runs it; ``resume=CHECKPOINT`` continues a run exactly."""
+
     def __init__(self, cfg: TrainConfig, resume: str | Path | None = None, quiet: bool = False, run_dir: str | Path | None = None,
                  overrides: dict | None = None):
         ckpt = load_checkpoint(resume) if resume else None

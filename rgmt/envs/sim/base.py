@@ -71,6 +71,9 @@ class ModelRandomization:
 
 
 class SimBackend(Protocol):
+    """What the env needs from a simulator: N worlds of one model, stepped a control step at a time,
+    their state read and written as batched torch tensors (``mujoco``, ``mujoco_threads``, ``warp``)."""
+
     num_envs: int
     decimation: int
     physics_dt: float
