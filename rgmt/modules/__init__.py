@@ -1,8 +1,9 @@
 """Policy modules: encoders, the TorchRL actor/critic builders, observation normalisation, export.
 
 Variants (by name, in ``make_actor_critic``):
-  history encoder  "causal_transformer" (paper) | "cnn" (ablation) | "mlp" (baseline)
-  command encoder  "cross_attention" (paper)    | "self_attention" (ablation) | "mlp" (baseline)
+
+- history encoder: ``"causal_transformer"`` (paper) | ``"cnn"`` (ablation) | ``"mlp"`` (baseline)
+- command encoder: ``"cross_attention"`` (paper) | ``"self_attention"`` (ablation) | ``"mlp"`` (baseline)
 """
 
 from .actor_critic import (
