@@ -52,11 +52,34 @@ class OnnxTracker:
         self.history = None
         self.last_action[:] = 0.0
 
-    def proprio(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        """o_t in the metadata's ``proprio_layout`` (free-joint qpos/qvel, MuJoCo conventions)."""
+    def observe(self, root_quat: np.ndarray, ang_vel_b: np.ndarray, joint_pos: np.ndarray, joint_vel: np.ndarray) -> np.ndarray:
+        """o_t in the metadata's ``proprio_layout``: the one implementation every runner uses.
+
+        ``root_quat`` (wxyz) and ``ang_vel_b`` are the pelvis orientation and body-frame angular
+        velocity (MuJoCo's free-joint ``qpos[3:7]`` / ``qvel[3:6]``, or the G1's pelvis IMU
+        quaternion and gyro); joints are in the metadata's ``joint_names`` order.
+        """
         return np.concatenate([
-            projected_gravity(qpos[3:7]), qvel[3:6], qpos[7:] - self.default_joint_pos, qvel[6:], self.last_action,
+            projected_gravity(np.asarray(root_quat, dtype=np.float64)), ang_vel_b, joint_pos - self.default_joint_pos,
+            joint_vel, self.last_action,
         ]).astype(np.float32)
+
+    def proprio(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """:meth:`observe` from free-joint qpos/qvel (MuJoCo conventions)."""
+        return self.observe(qpos[3:7], qvel[3:6], qpos[7:], qvel[6:])
+
+    def step(self, root_quat, ang_vel_b, joint_pos, joint_vel, command) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One control step from a measured state and a command ``(window, mask, q_ref, ref_root_quat)``
+        (a :data:`CommandSource`'s value): ``(q_target [29], action [29], observation)``.
+
+        The plain-MuJoCo runner and the robot controller (:mod:`rgmt.deploy.controller`) both call
+        this, so the observation, the heading-error input and the control law exist once.
+        """
+        window, mask, q_ref, ref_root_quat = command
+        obs = self.observe(root_quat, ang_vel_b, joint_pos, joint_vel)
+        orientation = self.ref_root_orientation(root_quat, ref_root_quat) if self.meta.uses_ref_root_orientation else None
+        action = self.act(obs, window, mask, orientation)
+        return self.targets(q_ref, action), action, obs
 
     def _push(self, obs: np.ndarray) -> np.ndarray:
         k = self.meta.history_length
@@ -104,7 +127,7 @@ class RunResult:
     heading_deg: float
 
 
-class _Metrics:
+class TrackingMetrics:
     """Running sums of the evaluation metrics (definitions: ``rgmt.evaluation.metrics``)."""
 
     def __init__(self, root: int, keypoints: np.ndarray):
@@ -198,14 +221,11 @@ def run_clip(
     data.qvel[6:] = reference.joint_vel[f]
     mujoco.mj_forward(model, data)
     tracker.reset()
-    metrics = _Metrics(root, kp)
+    metrics = TrackingMetrics(root, kp)
     metrics.add(data.xpos[body_ids].copy(), reference.body_pos_w[f], data.xquat[body_ids[root]], reference.root_quat[f], count_position=False)
     fell_at = None
     for k in range(steps):
-        window, mask, q_ref, ref_root_quat = commands(f + k)
-        orientation = tracker.ref_root_orientation(data.qpos[3:7], ref_root_quat) if meta.uses_ref_root_orientation else None
-        action = tracker.act(tracker.proprio(data.qpos, data.qvel), window, mask, orientation)
-        data.ctrl[act_ids] = tracker.targets(q_ref, action)
+        data.ctrl[act_ids], _, _ = tracker.step(data.qpos[3:7], data.qvel[3:6], data.qpos[7:], data.qvel[6:], commands(f + k))
         for _ in range(meta.decimation):
             mujoco.mj_step(model, data)
         ref_frame = min(f + k + 1, reference.num_frames - 1)
