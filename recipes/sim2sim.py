@@ -1,0 +1,99 @@
+"""Sim-to-sim over the robot's protocol: an exported policy drives the simulated G1 through the Unitree SDK (DDS).
+
+    python recipes/sim2sim.py --onnx export/policy.onnx --motions 'walk.csv[0:500]' --out sim2sim/
+
+Starts the simulated G1 (``rgmt.deploy.sim_robot``) and the controller (``rgmt.deploy.controller``)
+as two processes on ``--interface`` (``lo``), ramps to the reference's first pose, tracks it, and
+compares with the in-process plain-MuJoCo runner on the same reference. Writes
+``DIR/report.json``::
+
+    success, mpjpe_mm            over DDS (simulated robot's ground truth)
+    latency_ms {p50, p99}        state publication -> command computed from it arriving at the robot
+    commands_received            distinct commands the robot received
+    safety_events                the supervisor's transitions
+    in_process {success, mpjpe_mm}
+    checks                       |ΔE_MPJPE| <= max(5 mm, 10 %), same success, p99 <= 5 ms
+
+and beside it the reference (``reference.npz``), the controller's log and the robot's log.
+Latencies depend on the machine's load: note what else ran (``load_average`` in the report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, run_clip
+from rgmt.deploy.reference import load_reference
+from rgmt.deploy.sim2sim import run_over_dds
+from rgmt.deploy.sim_robot import analyze
+
+
+def export_reference(motions: list[str], path: Path) -> Path:
+    from rgmt.envs.tracking_env import make_library
+
+    library = make_library(motions, "cpu")
+    if len(library.clip_names) != 1:
+        raise SystemExit(f"--motions must name one clip, got {len(library.clip_names)}: {library.clip_names}")
+    return library.export_reference(0, path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--onnx", required=True)
+    p.add_argument("--motions", required=True, nargs="+", help="one motion file, optionally FILE[START:END], or a reference .npz")
+    p.add_argument("--interface", default="lo")
+    p.add_argument("--seconds", type=float, default=None, help="tracking seconds (default: the whole clip)")
+    p.add_argument("--ramp", type=float, default=1.0, help="start ramp (s)")
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if len(args.motions) == 1 and args.motions[0].endswith(".npz"):
+        ref_path = Path(args.motions[0])
+    else:
+        ref_path = export_reference(args.motions, out / "reference.npz")
+    ref = load_reference(ref_path)
+    tracker = OnnxTracker(args.onnx)
+    meta = tracker.meta
+    steps = ref.num_frames - 1 if args.seconds is None else min(ref.num_frames - 1, int(round(args.seconds / meta.control_dt)))
+
+    import mujoco
+
+    xml = Path(args.onnx).with_name(meta.model_file)
+    model = mujoco.MjModel.from_xml_path(str(xml if xml.is_file() else default_model_path()))
+    inproc = run_clip(tracker, ref, model, steps=steps)
+    print(f"in-process: success {inproc.success}, E_MPJPE {inproc.mpjpe_mm:.1f} mm ({steps} steps)", flush=True)
+
+    run = run_over_dds(args.onnx, ref_path, out, interface=args.interface, seconds=args.ramp + steps * meta.control_dt + 0.3,
+                       ramp_s=args.ramp)
+    if run["controller"] is None:
+        print(run["controller_stderr"], file=sys.stderr)
+        raise SystemExit(f"the controller wrote no report (rc {run['controller_rc']})")
+    dds = analyze(run["controller"], run["robot_log"], ref, meta, max_steps=steps)
+    tol = max(5.0, 0.1 * inproc.mpjpe_mm)
+    lat = dds["latency_ms"]
+    report = {
+        "success": bool(dds["success"]), "mpjpe_mm": dds["mpjpe_mm"],
+        "latency_ms": {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"], "samples": lat["n"]},
+        "commands_received": run["robot"].get("commands_received"),
+        "safety_events": run["controller"]["safety_events"],
+        "in_process": {"success": inproc.success, "mpjpe_mm": inproc.mpjpe_mm, "fell_at_step": inproc.fell_at_step},
+        "checks": {"mpjpe_within_tolerance": bool(abs(dds["mpjpe_mm"] - inproc.mpjpe_mm) <= tol),
+                   "mpjpe_tolerance_mm": tol, "same_success": bool(dds["success"] == inproc.success),
+                   "latency_p99_le_5ms": bool(lat["p99"] is not None and lat["p99"] <= 5.0)},
+        "details": {"clip": ref.name, "steps": steps, "tracked_steps": dds["tracked_steps"], "fell_at_step": dds["fell_at_step"],
+                    "mpkpe_mm": dds["mpkpe_mm"], "in_process_mpkpe_mm": inproc.mpkpe_mm, "ramp_s": args.ramp,
+                    "interface": args.interface, "robot": run["robot"], "controller_exit": run["controller"]["exit_reason"],
+                    "load_average": os.getloadavg(), "cpus": os.cpu_count(), "onnx": str(args.onnx)},
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps({k: report[k] for k in ("success", "mpjpe_mm", "latency_ms", "commands_received", "in_process", "checks")}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
