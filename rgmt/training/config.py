@@ -102,8 +102,8 @@ def preset_smoke(cfg: TrainConfig) -> None:
 def preset_cpu(cfg: TrainConfig) -> None:
     """The default: 12 to 14 minutes on 2 CPU cores with the bundled clips.
 
-    What it changes from the paper / BeyondMimic, and why (one line each; the runs that decided
-    them are in ``docs/results/cpu-preset.md``):
+    What it changes from the defaults (the paper's and BeyondMimic's settings), and why, one line
+    each; the runs that decided them are in ``docs/results/cpu-preset.md``:
 
     * half width (``n_embd`` 64), 256 envs, 280 iterations: on a CPU the learner's
       forward/backward pass limits the run;
