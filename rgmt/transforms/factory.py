@@ -17,10 +17,8 @@ and in ``"next"`` of each step, so ``torchrl.envs.utils.check_env_specs`` passes
 inside ``SerialEnv``/``ParallelEnv`` workers. ``TransformsConfig(root_only=True)`` (what the
 trainer uses, :class:`rgmt.training.config.TrainConfig`) stores the actor-only outputs
 (``actor_proprio``, ``proprio_history``, ``command_window`` and its mask) once per collected
-step, at the root only (see :mod:`rgmt.transforms.history`). Measured with
-``benchmarks/transforms_memory.py --env g1 --num-envs 256``: 9,721 B per collected env step
-against 17,026 B in the usual layout (0.57x; the history alone 3,720 B against 7,440 B), i.e.
-about 7 MiB less per collected step of 1,024 envs, for the same step time. A root-only stack is
+step, at the root only (see :mod:`rgmt.transforms.history`): 0.57x the memory per collected
+step for the same step time (``docs/results/benchmarks.md#transform-memory``). A root-only stack is
 refused inside a batched env's worker (the worker does not run the post-step hook that drops
 the ``"next"`` copies): put it around the ``SerialEnv``/``ParallelEnv`` instead, and wrap
 ``check_env_specs`` on it in :func:`rgmt.transforms.torchrl_layout`.
