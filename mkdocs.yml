@@ -1,6 +1,5 @@
 site_name: rgmt
 site_description: Robust, general whole-body motion tracking for the Unitree G1, built from TorchRL components
-repo_name: rgmt
 docs_dir: docs
 strict: true
 validation:
