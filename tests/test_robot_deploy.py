@@ -282,11 +282,14 @@ FAULTS = {  # fault -> (expected reason, allowed time to damping in ms, extra co
 }
 
 
+GANTRY = ["--gantry-s", "1000"]  # the simulated robot hangs in its gantry: nothing but the fault can trip damping
+
+
 @dds
 @pytest.mark.parametrize("fault", list(FAULTS))
 def test_fault_injection_reaches_damping_in_time(bundle, tmp_path, fault):
-    """Faults injected by the simulated robot 0.6 s after the first command (during a long ramp, so
-    the tiny smoke policy's own falls cannot interfere): the robot receives damping in time."""
+    """Faults injected by the simulated robot 0.6 s after the first command (during a long ramp, the
+    robot in its gantry): the first damping is for that fault and reaches the robot in time."""
     from rgmt.deploy.sim2sim import run_over_dds
     from rgmt.deploy.sim_robot import time_to_damping
 
@@ -294,7 +297,7 @@ def test_fault_injection_reaches_damping_in_time(bundle, tmp_path, fault):
     kind, _, arg = fault.partition(":")
     reason, limit_ms, extra = FAULTS[fault]
     run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.5, ramp_s=10.0, faults=[f"{kind}@0.6" + (f":{arg}" if arg else "")],
-                       controller_args=extra)
+                       controller_args=extra, robot_args=GANTRY)
     report = run["controller"]
     assert report is not None, run["controller_stderr"]
     damping = [e for e in report["safety_events"] if e["mode_to"] == "damping"]
@@ -308,10 +311,13 @@ def test_ctrl_c_ends_in_damping_at_the_robot(bundle, tmp_path):
     from rgmt.deploy.sim2sim import run_over_dds
 
     onnx, ref_path = bundle
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=20.0, ramp_s=10.0, controller_signal=(3.5, signal.SIGINT))
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=20.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(1.0, signal.SIGINT))
     report = run["controller"]
     assert report is not None and "interrupted" in report["exit_reason"], run["controller_stderr"]
+    assert [e["reason"] for e in report["safety_events"]] == ["state received", "exit"]
     arrivals = np.load(run["robot_log"])["arrivals"]
+    damping = arrivals[arrivals[:, 2] > 0, 0]
+    assert damping.min() >= run["signal_time"] and damping.min() - run["signal_time"] < 0.1
     assert arrivals[-1, 2] == 1.0  # the last command the robot received is damping
 
 

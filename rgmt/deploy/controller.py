@@ -210,12 +210,13 @@ class Controller:
                 self.source.poll()
                 crc, frame = None, None
                 if sup.mode == "ramp":
-                    if not self.source.ready():
-                        never = not self.source.ever_received()
-                        if (never and now - start > self.source_wait_s) or (not never and self.source.lost(now, self.safety.source_timeout_s)):
-                            sup.trip("source_lost", now, "no reference pose received" if never else "the reference source stopped")
-                        else:
-                            crc = self.link.write(q_start, self.kp, self.kd)  # hold while waiting for the source
+                    never = not self.source.ever_received()
+                    if never and now - start > self.source_wait_s:
+                        sup.trip("source_lost", now, f"no reference pose received in {self.source_wait_s:g} s")
+                    elif not never and self.source.lost(now, self.safety.source_timeout_s):
+                        sup.trip("source_lost", now, f"no reference pose for > {self.safety.source_timeout_s:g} s")
+                    elif not self.source.ready():
+                        crc = self.link.write(q_start, self.kp, self.kd)  # hold while waiting for the source
                     elif self.safety.ramp_s <= 0:  # no ramp: the policy starts from the measured state
                         sup.transition("track", "no ramp", now)
                         self.tracker.reset()

@@ -42,13 +42,23 @@ def _wait_ready(proc: subprocess.Popen, stdout: Path, timeout_s: float) -> None:
     raise RuntimeError("the simulated robot did not start in time")
 
 
+def _wait_line(path: Path, text: str, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if text in path.read_text(errors="replace"):
+            return True
+        time.sleep(0.01)
+    return False
+
+
 def run_over_dds(onnx, reference, out, interface: str = "lo", seconds: float = 10.0, ramp_s: float = 1.0,
                  faults=(), controller_args=(), robot_args=(), controller_start_delay_s: float = 0.0,
                  controller_signal: tuple[float, int] | None = None, timeout_s: float = 120.0) -> dict:
     """Both processes for ``seconds`` of controller time (ramp included); files go to ``out``.
 
     ``faults``: :class:`rgmt.deploy.sim_robot.Fault` strings (``"stop@2"``); ``controller_signal``
-    ``(after_s, signum)`` sends a signal to the controller that long after it started (Ctrl-C tests).
+    ``(after_s, signum)`` sends a signal to the controller that long after the robot received its
+    first command (Ctrl-C tests).
     Returns ``{"controller": report, "robot": summary, "robot_log": path, "controller_rc": rc}``.
     """
     out = Path(out)
@@ -76,8 +86,10 @@ def run_over_dds(onnx, reference, out, interface: str = "lo", seconds: float = 1
             time.sleep(controller_start_delay_s)
             ctl = subprocess.Popen(ctl_cmd, stdin=subprocess.DEVNULL, stdout=open(out / "controller.stdout", "w"),
                                    stderr=open(out / "controller.stderr", "w"), env=env)
-            if controller_signal is not None:
+            signal_time = None
+            if controller_signal is not None and _wait_line(robot_out, "first command received", 30.0):
                 time.sleep(controller_signal[0])
+                signal_time = time.monotonic()
                 ctl.send_signal(controller_signal[1])
             rc = ctl.wait(timeout=timeout_s)
             time.sleep(0.3)  # the last damping commands reach the robot
@@ -90,5 +102,5 @@ def run_over_dds(onnx, reference, out, interface: str = "lo", seconds: float = 1
         if line.startswith("{"):
             summary = json.loads(line)
     report = json.loads(ctl_log.read_text()) if ctl_log.is_file() else None
-    return {"controller": report, "robot": summary, "robot_log": robot_log, "controller_rc": rc,
+    return {"controller": report, "robot": summary, "robot_log": robot_log, "controller_rc": rc, "signal_time": signal_time,
             "controller_stderr": (out / "controller.stderr").read_text()[-4000:]}

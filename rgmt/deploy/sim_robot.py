@@ -11,9 +11,9 @@ on each motor, the PD law of the last received ``LowCmd`` as the G1's motor driv
 exactly as the in-process runner's actuators), and publishes ``LowState`` (pelvis IMU
 quaternion, gyro, accelerometer, rpy; joint q, dq, tau_est) at ``--state-hz`` (500 Hz, the G1's
 rate; between two physics steps the content repeats and only the stamp changes). Until the first
-command arrives the pelvis is held where it starts (a gantry; ``--no-gantry`` drops it), so the
-robot does not fall while the controller starts. It has no battery: ``motor.voltage`` carries its
-publication counter (the stamp latency is measured with, :mod:`rgmt.deploy.unitree`).
+command arrives the pelvis is held where it starts (a gantry; ``--gantry-s`` keeps it longer,
+``--no-gantry`` drops it), so the robot does not fall while the controller starts. It has no
+battery: ``motor.voltage`` carries its publication counter (the stamp latency is measured with, :mod:`rgmt.deploy.unitree`).
 
 Faults for the safety tests (``--fault KIND@SECONDS[:ARG]``, seconds after the first command):
 ``stop`` (stop publishing), ``nan`` (NaN in motor ARG's position), ``tilt`` (rotate the robot
@@ -65,7 +65,7 @@ class Fault:
 
 class SimulatedG1:
     def __init__(self, interface: str = "lo", model_path: str | Path | None = None, start=None, start_frame: int = 0,
-                 state_hz: float = 500.0, faults=(), gantry: bool = True, poll_s: float = 0.0005):
+                 state_hz: float = 500.0, faults=(), gantry_s: float | None = 0.0, poll_s: float = 0.0005):
         check_interface(interface)
         self.sdk = import_sdk()
         self.model = mujoco.MjModel.from_xml_path(str(model_path or default_model_path()))
@@ -85,7 +85,9 @@ class SimulatedG1:
         else:
             d.qpos[2] = 0.8
         mujoco.mj_forward(m, d)
-        self.hold_root = d.qpos[:7].copy() if gantry else None
+        # gantry: the pelvis is held until gantry_s after the first command (None: no gantry at all)
+        self.hold_root = d.qpos[:7].copy() if gantry_s is not None else None
+        self.gantry_s = gantry_s
         self.state_hz, self.poll_s = float(state_hz), float(poll_s)
         self.faults = list(faults)
         self.robot = self.sdk.UnitreeInterface(interface, self.sdk.RobotType.G1, self.sdk.MessageType.HG)
@@ -148,7 +150,9 @@ class SimulatedG1:
                     kp = np.asarray(cmd.kp)
                     if np.any(kp != 0) or np.any(np.asarray(cmd.kd) != 0) or first_cmd is not None:
                         arrivals.append((now, command_crc(cmd.q_target), float(np.all(kp == 0))))
-                        first_cmd = now if first_cmd is None else first_cmd
+                        if first_cmd is None:
+                            first_cmd = now
+                            print("first command received", flush=True)
                         self._apply(cmd)
                 while pending and first_cmd is not None and now - first_cmd >= pending[0].at_s:
                     f = pending.pop(0)
@@ -163,12 +167,14 @@ class SimulatedG1:
                     elif f.kind == "tilt":
                         ang = np.radians(70.0 if f.arg is None else f.arg)
                         d.qpos[3:7] = quat_mul(np.array([np.cos(ang / 2), np.sin(ang / 2), 0.0, 0.0]), d.qpos[3:7])
+                        if self.hold_root is not None:
+                            self.hold_root[3:7] = d.qpos[3:7]  # the gantry tilts with it
                         mujoco.mj_forward(m, d)
                     elif f.kind == "button":
                         controller.keys = 1 << KEY_BITS["select"]
                         self.robot.publish_wireless_controller(controller)
                 if now >= next_phys:
-                    if self.hold_root is not None and first_cmd is None:
+                    if self.hold_root is not None and (first_cmd is None or now - first_cmd < self.gantry_s):
                         d.qpos[:7], d.qvel[:6] = self.hold_root, 0.0
                     mujoco.mj_step(m, d)
                     step += 1
@@ -294,10 +300,12 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--state-hz", type=float, default=500.0)
     p.add_argument("--fault", action="append", default=[], type=Fault.parse, help="KIND@SECONDS[:ARG], KIND in " + ", ".join(FAULTS))
-    p.add_argument("--no-gantry", action="store_true", help="do not hold the pelvis until the first command")
+    p.add_argument("--gantry-s", type=float, default=0.0, help="hold the pelvis until this long after the first command (default 0: release it then)")
+    p.add_argument("--no-gantry", action="store_true", help="do not hold the pelvis at all (it falls until the first command)")
     p.add_argument("--log", default=None, help=".npz log (ground truth, publications, command arrivals, faults)")
     args = p.parse_args(argv)
-    robot = SimulatedG1(args.interface, args.model, args.start, args.start_frame, args.state_hz, args.fault, gantry=not args.no_gantry)
+    robot = SimulatedG1(args.interface, args.model, args.start, args.start_frame, args.state_hz, args.fault,
+                        gantry_s=None if args.no_gantry else args.gantry_s)
     print("simulated G1 ready", flush=True)
     print(json.dumps(robot.run(args.seconds, args.log)), flush=True)
     return 0

@@ -21,9 +21,10 @@ reads at most ``max_per_poll`` datagrams per call, and counts and drops what it 
 ``duplicate``, ``reordered``) say what happened to the well-formed ones. Memory is bounded by the
 stream's ``buffer_s`` and ``max_frames``; the socket's receive buffer is the kernel's.
 
-Timestamps: the first accepted pose fixes the offset between the sender's clock and this
-machine's ``time.monotonic()``; the controller plays back ``delay_s`` behind the newest arrival
-time (``playback_time``), which absorbs latency and jitter.
+Timestamps: the stream holds the sender's timestamps; the offset between the sender's clock and
+this machine's ``time.monotonic()`` is the smallest ``arrival - timestamp`` seen (the least
+delayed message), and the controller plays back ``delay_s`` behind now on the sender's clock
+(``playback_time``), which absorbs latency and jitter.
 """
 
 from __future__ import annotations
@@ -135,21 +136,23 @@ class PoseReceiver:
                 self.stats.overflow += 1
                 continue
             now = self.clock()
-            if self.offset is None:
-                self.offset = now - ts
             try:
-                status = self.stream.push(pos, quat, joints, ts + self.offset)
+                status = self.stream.push(pos, quat, joints, ts)
             except ValueError:
                 self.stats.malformed += 1
                 continue
             if status in ("accepted", "reordered"):
                 stored += 1
                 self.last_accepted = now
+                # local time - sender time: the least delayed message gives the best estimate (one
+                # that waited in the socket's queue before the first poll must not delay playback)
+                self.offset = now - ts if self.offset is None else min(self.offset, now - ts)
         return stored
 
     def playback_time(self, delay_s: float) -> float | None:
-        """Local time ``delay_s`` behind now, in the stream's time base (None before the first pose)."""
-        return None if self.offset is None else self.clock() - delay_s
+        """The sender's time ``delay_s`` behind now: where the stream (sender timestamps) is read
+        (None before the first pose)."""
+        return None if self.offset is None else self.clock() - self.offset - delay_s
 
     def close(self) -> None:
         self.sock.close()
@@ -217,6 +220,7 @@ def replay(root_pos, root_quat, joint_pos, fps_in: float, port: int = DEFAULT_PO
                 continue
             msg = encode_pose(i, t0 + times[i], pos[i], quat[i], joints[i])
             sock.sendto(msg, (host, port))
+            sent["last_send_time"] = clock()
             sent["poses"] += 1
             sent["reordered"] += int(i < newest)
             newest = max(newest, i)
