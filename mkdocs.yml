@@ -59,6 +59,7 @@ nav:
   - How-to guides:
       - guides/index.md
       - Bring your own motions: guides/motions.md
+      - Train a general tracker on a corpus: guides/corpus.md
       - Train on a GPU, GPUs and machines: guides/scaling.md
       - Evaluate and compare: guides/evaluate.md
       - The noise sweep: guides/noise-sweep.md

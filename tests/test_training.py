@@ -187,3 +187,16 @@ def test_help_lists_every_field(capsys):
     for flag in ("--ppo.lr", "--env.reward.body_pos_sigma", "--model.n_embd", "--run.num_envs", "--transforms.command_noise.level",
                  "--env.fall_recovery.window_s", "--curriculum.assist_end", "--resume", "--motions", "--run-dir", "--preset"):
         assert flag in out, flag
+
+
+def test_corpus_preset_is_the_cpu_preset_plus_heading_budget_and_checkpoints():
+    """``corpus_cpu`` changes exactly what its docstring names; everything else is the cpu preset."""
+    from rgmt.training.config import PRESETS, TrainConfig
+
+    cpu, corpus = TrainConfig(), TrainConfig()
+    PRESETS["cpu"](cpu)
+    PRESETS["corpus_cpu"](corpus)
+    a, b = cpu.to_dict(), corpus.to_dict()
+    changed = {f"{s}.{k}" for s in a for k in a[s] if a[s][k] != b[s][k]}
+    assert changed == {"transforms.ref_root_orientation", "run.iterations", "run.checkpoint_every"}
+    assert corpus.transforms.ref_root_orientation and corpus.run.iterations * 256 * 24 <= 50_000_000

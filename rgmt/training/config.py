@@ -133,6 +133,24 @@ def preset_cpu(cfg: TrainConfig) -> None:
     m.critic_hidden = (256, 128)
 
 
+def preset_corpus_cpu(cfg: TrainConfig) -> None:
+    """A motion corpus on 2 CPU cores (hours, across sessions with ``--resume``): the cpu preset plus
+
+    * ``transforms.ref_root_orientation``: the actor sees its heading error (not in the paper).
+      LAFAN1's walks turn all the time and E_MPJPE keeps world axes, so a policy that can only
+      turn open-loop drifts (TWIST2, which has no heading input: E_yaw 15.7 deg on subject 3's walks);
+    * 8,000 iterations: 49 M samples, the budget of a cross-subject walking tracker (issue 23);
+    * a checkpoint every 100 iterations (~5 min): a run stopped with its session loses little, and
+      ``benchmarks/validation_curve.py`` draws the validation curve from the kept checkpoints.
+
+    Workflow and results: ``docs/guides/corpus.md``.
+    """
+    preset_cpu(cfg)
+    cfg.transforms.ref_root_orientation = True
+    cfg.run.iterations = 8000
+    cfg.run.checkpoint_every = 100
+
+
 def preset_paper(cfg: TrainConfig) -> None:
     """The paper's scale: 5,680 parallel envs on one GPU, K = 9, L = 10."""
     cfg.run.num_envs = 5680
@@ -143,7 +161,7 @@ def preset_paper(cfg: TrainConfig) -> None:
     cfg.env.domain_randomization.enabled = True
 
 
-PRESETS = {"smoke": preset_smoke, "cpu": preset_cpu, "paper": preset_paper}
+PRESETS = {"smoke": preset_smoke, "cpu": preset_cpu, "corpus_cpu": preset_corpus_cpu, "paper": preset_paper}
 
 
 # --------------------------------------------------------------------------------------- CLI
