@@ -15,7 +15,8 @@ compares with the in-process plain-MuJoCo runner on the same reference. Writes
     checks                       |ΔE_MPJPE| <= max(5 mm, 10 %), same success, p99 <= 5 ms
 
 and beside it the reference (``reference.npz``), the controller's log and the robot's log.
-Latencies depend on the machine's load: note what else ran (``load_average`` in the report).
+Latencies depend on the machine's load: note what else ran (``load_average`` in the report);
+``--realtime 10`` runs both processes under SCHED_FIFO (root), as the robot's computer should.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ def main(argv=None) -> int:
     p.add_argument("--interface", default="lo")
     p.add_argument("--seconds", type=float, default=None, help="tracking seconds (default: the whole clip)")
     p.add_argument("--ramp", type=float, default=1.0, help="start ramp (s)")
+    p.add_argument("--physical-start", action="store_true",
+                   help="release the robot at the first command, at rest (default: gantry through the ramp, released with the "
+                        "reference's first-frame velocities like the in-process runner's start)")
+    p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                   help="run both processes under SCHED_FIFO at this priority (needs root / CAP_SYS_NICE); 0: normal scheduling")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -68,8 +74,13 @@ def main(argv=None) -> int:
     inproc = run_clip(tracker, ref, model, steps=steps)
     print(f"in-process: success {inproc.success}, E_MPJPE {inproc.mpjpe_mm:.1f} mm ({steps} steps)", flush=True)
 
+    # The simulated robot hangs in its gantry at the reference's first pose through the ramp and is
+    # released, with that frame's velocities, just before the first policy step: the in-process
+    # runner's reference-state start, so the comparison isolates the deployment path.
+    robot_args = [] if args.physical_start else ["--gantry-s", str(max(args.ramp - 0.005, 0.0)), "--release-velocity"]
+    rt = ["--realtime", str(args.realtime)]
     run = run_over_dds(args.onnx, ref_path, out, interface=args.interface, seconds=args.ramp + steps * meta.control_dt + 0.3,
-                       ramp_s=args.ramp)
+                       ramp_s=args.ramp, robot_args=robot_args + rt, controller_args=rt)
     if run["controller"] is None:
         print(run["controller_stderr"], file=sys.stderr)
         raise SystemExit(f"the controller wrote no report (rc {run['controller_rc']})")
@@ -87,7 +98,10 @@ def main(argv=None) -> int:
                    "latency_p99_le_5ms": bool(lat["p99"] is not None and lat["p99"] <= 5.0)},
         "details": {"clip": ref.name, "steps": steps, "tracked_steps": dds["tracked_steps"], "fell_at_step": dds["fell_at_step"],
                     "mpkpe_mm": dds["mpkpe_mm"], "in_process_mpkpe_mm": inproc.mpkpe_mm, "ramp_s": args.ramp,
+                    "start": "at rest, released at the first command" if args.physical_start else
+                             "gantry through the ramp, released with the reference's first-frame velocities",
                     "interface": args.interface, "robot": run["robot"], "controller_exit": run["controller"]["exit_reason"],
+                    "scheduling": run["controller"].get("scheduling"),
                     "load_average": os.getloadavg(), "cpus": os.cpu_count(), "onnx": str(args.onnx)},
     }
     (out / "report.json").write_text(json.dumps(report, indent=2))

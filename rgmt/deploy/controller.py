@@ -307,16 +307,19 @@ def main(argv=None) -> int:
     p.add_argument("--stale-timeout", type=float, default=SafetyConfig.stale_timeout_s)
     p.add_argument("--max-tilt", type=float, default=SafetyConfig.max_tilt_deg, help="degrees")
     p.add_argument("--no-wireless", action="store_true", help="do not read the wireless controller")
+    p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                   help="run under SCHED_FIFO at this priority (1-99; needs root / CAP_SYS_NICE); 0: normal scheduling")
     p.add_argument("--log", default=None, help="write the run's report (events, per-step log) here as JSON")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="%(asctime)s %(name)s: %(message)s")
 
-    from rgmt.deploy.unitree import G1Link
+    from rgmt.deploy.unitree import G1Link, set_realtime
 
     tracker = OnnxTracker(args.onnx)
     meta = tracker.meta
     try:
+        scheduling = set_realtime(args.realtime)
         check_policy_for_robot(meta)
         if args.reference:
             source = FileSource(load_reference(args.reference), meta)
@@ -345,6 +348,7 @@ def main(argv=None) -> int:
     rc = 0
     try:
         report = ctl.run(args.seconds)
+        report["scheduling"] = scheduling
     except RobotError as err:
         print(f"error: {err}", file=sys.stderr)
         report, rc = ctl.report(f"error: {err}"), 2

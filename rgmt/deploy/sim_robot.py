@@ -65,7 +65,8 @@ class Fault:
 
 class SimulatedG1:
     def __init__(self, interface: str = "lo", model_path: str | Path | None = None, start=None, start_frame: int = 0,
-                 state_hz: float = 500.0, faults=(), gantry_s: float | None = 0.0, poll_s: float = 0.0005):
+                 state_hz: float = 500.0, faults=(), gantry_s: float | None = 0.0, poll_s: float = 0.0005,
+                 release_velocity: bool = False):
         check_interface(interface)
         self.sdk = import_sdk()
         self.model = mujoco.MjModel.from_xml_path(str(model_path or default_model_path()))
@@ -78,10 +79,14 @@ class SimulatedG1:
         m.actuator_gainprm[self.act, 0] = 0.0
         m.actuator_biasprm[self.act, :3] = 0.0
         d = self.data
+        self.release_qvel = None
         if start is not None:
             ref = load_reference(start) if isinstance(start, (str, Path)) else start
             f = int(start_frame)
             d.qpos[:3], d.qpos[3:7], d.qpos[7:] = ref.root_pos[f], ref.root_quat[f], ref.joint_pos[f]
+            if release_velocity:  # the reference state's velocities, given at the gantry's release
+                self.release_qvel = np.concatenate([ref.root_lin_vel_w[f], quat_apply_inverse(ref.root_quat[f], ref.root_ang_vel_w[f]),
+                                                    ref.joint_vel[f]])
         else:
             d.qpos[2] = 0.8
         mujoco.mj_forward(m, d)
@@ -106,9 +111,10 @@ class SimulatedG1:
         m.actuator_biasprm[a, 2] = -kd
         self.data.ctrl[a] = q_t
 
-    def _publish(self, seq: int, frozen: dict, nan_motor, stop: bool) -> None:
+    def _publish(self, seq: int, frozen: dict, nan_motor, stop: bool) -> float | None:
+        """Publish the current state; the time of the publish call (None when stopped)."""
         if stop:
-            return
+            return None
         d, s = self.data, self.state
         quat, gyro = d.qpos[3:7], d.qvel[3:6]
         q, dq = d.qpos[self.qadr].copy(), d.qvel[6 + np.arange(NUM_MOTORS)].copy()
@@ -125,7 +131,9 @@ class SimulatedG1:
         s.motor.q, s.motor.dq = q.tolist(), dq.tolist()
         s.motor.tau_est = d.actuator_force[self.act].tolist()
         s.motor.voltage = [float(seq)] * NUM_MOTORS
+        t = time.monotonic()
         self.robot.publish_low_state(s)
+        return t
 
     # ------------------------------------------------------------------ loop
     def run(self, seconds: float, log_path: str | Path | None = None) -> dict:
@@ -133,7 +141,7 @@ class SimulatedG1:
         body_pos, root_pos, pub_t, pub_step, arrivals, fault_log = [], [], [], [], [], []
         pending = sorted(self.faults, key=lambda f: f.at_s)
         frozen, nan_motor, stop, first_cmd = {}, None, False, None
-        last_sig, seq, step, overruns = None, 0, 0, 0
+        last_sig, seq, step, overruns, released = None, 0, 0, 0, False
         t0 = time.monotonic()
         next_phys, next_pub, end = t0, t0, t0 + seconds
         controller = self.sdk.WirelessController()
@@ -176,6 +184,10 @@ class SimulatedG1:
                 if now >= next_phys:
                     if self.hold_root is not None and (first_cmd is None or now - first_cmd < self.gantry_s):
                         d.qpos[:7], d.qvel[:6] = self.hold_root, 0.0
+                    elif self.hold_root is not None and not released:
+                        released = True
+                        if self.release_qvel is not None:
+                            d.qvel[:] = self.release_qvel
                     mujoco.mj_step(m, d)
                     step += 1
                     body_pos.append(d.xpos.astype(np.float32))
@@ -186,9 +198,9 @@ class SimulatedG1:
                         next_phys = now
                 if now >= next_pub:
                     seq += 1
-                    self._publish(seq, frozen, nan_motor, stop)
-                    if not stop:
-                        pub_t.append(now)
+                    t_pub = self._publish(seq, frozen, nan_motor, stop)
+                    if t_pub is not None:
+                        pub_t.append(t_pub)
                         pub_step.append((seq, step))
                     next_pub += 1.0 / self.state_hz
                     if now - next_pub > 0.05:
@@ -302,10 +314,16 @@ def main(argv=None) -> int:
     p.add_argument("--fault", action="append", default=[], type=Fault.parse, help="KIND@SECONDS[:ARG], KIND in " + ", ".join(FAULTS))
     p.add_argument("--gantry-s", type=float, default=0.0, help="hold the pelvis until this long after the first command (default 0: release it then)")
     p.add_argument("--no-gantry", action="store_true", help="do not hold the pelvis at all (it falls until the first command)")
+    p.add_argument("--release-velocity", action="store_true",
+                   help="at the gantry's release give the robot the --start frame's velocities (the in-process runner's start)")
+    p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY", help="run under SCHED_FIFO at this priority (needs root)")
     p.add_argument("--log", default=None, help=".npz log (ground truth, publications, command arrivals, faults)")
     args = p.parse_args(argv)
+    from rgmt.deploy.unitree import set_realtime
+
+    print(set_realtime(args.realtime), flush=True)
     robot = SimulatedG1(args.interface, args.model, args.start, args.start_frame, args.state_hz, args.fault,
-                        gantry_s=None if args.no_gantry else args.gantry_s)
+                        gantry_s=None if args.no_gantry else args.gantry_s, release_velocity=args.release_velocity)
     print("simulated G1 ready", flush=True)
     print(json.dumps(robot.run(args.seconds, args.log)), flush=True)
     return 0

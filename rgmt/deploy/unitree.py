@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "G1_MOTOR_JOINTS", "KEY_BITS", "RobotError", "RobotState", "G1Link", "command_crc", "import_sdk", "check_interface", "motor_order",
+    "G1_MOTOR_JOINTS", "KEY_BITS", "RobotError", "RobotState", "G1Link", "command_crc", "set_realtime", "import_sdk", "check_interface", "motor_order",
 ]
 
 # The G1's motor index order (Unitree's G1 29-DoF joint indices).
@@ -75,6 +75,23 @@ def check_interface(name: str) -> None:
                          "use the interface on the robot's network (192.168.123.x), or lo for the simulated robot")
 
 
+def set_realtime(priority: int) -> str:
+    """Run this process, and the threads it starts afterwards (the SDK's DDS threads), under
+    ``SCHED_FIFO`` at ``priority`` (1-99; needs root or CAP_SYS_NICE); 0 leaves scheduling alone.
+    On a loaded computer this is what keeps the state-to-command latency in the low milliseconds.
+    Returns a line saying what happened."""
+    if not priority:
+        return "normal scheduling"
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (AttributeError, OSError) as err:
+        raise RobotError(f"cannot run under SCHED_FIFO priority {priority} ({err}); run as root / with CAP_SYS_NICE, "
+                         "or without --realtime") from None
+    return f"SCHED_FIFO priority {priority}"
+
+
 def motor_order(joint_names) -> np.ndarray:
     """``idx`` with ``motor_values[idx] == policy-order values``; errors name the joints that do not match."""
     names = list(joint_names)
@@ -99,7 +116,7 @@ class RobotState:
 
     def signature(self) -> bytes:
         """What changes from one live LowState to the next (used to tell a new state from a stale one)."""
-        return np.concatenate([self.quat, self.gyro, self.q, self.dq]).tobytes()
+        return np.concatenate([self.quat, self.gyro, self.q, self.dq, [self.stamp]]).tobytes()
 
 
 class G1Link:
