@@ -296,7 +296,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m rgmt.deploy.controller", description=__doc__.split("\n\n")[0])
     p.add_argument("--onnx", required=True, help="exported policy (recipes/export_onnx.py)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--reference", help="reference .npz (MotionLibrary.export_reference / python -m rgmt.motion reference)")
+    src.add_argument("--reference", help="reference .npz (recipes/export_onnx.py --references, or MotionLibrary.export_reference)")
     src.add_argument("--teleop-port", type=int, help="UDP port of the network pose source (rgmt.deploy.teleop)")
     p.add_argument("--teleop-host", default="127.0.0.1", help="address to bind the pose source to (default 127.0.0.1)")
     p.add_argument("--teleop-delay", type=float, default=None, help="playback delay behind the newest pose (s; default lookahead + 0.1)")
