@@ -186,8 +186,9 @@ class Controller:
     # ------------------------------------------------------------------ loop
     def run(self, seconds: float | None = None, damping_hold_s: float = 0.2) -> dict:
         sup, dt = self.supervisor, self.meta.control_dt
-        prev_term = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
-        if prev_term is not None:
+        main_thread = threading.current_thread() is threading.main_thread()
+        prev = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGUSR1)} if main_thread else {}
+        if main_thread:  # SIGTERM ends the run like Ctrl-C; SIGUSR1 is an operator stop
             signal.signal(signal.SIGTERM, _raise_interrupt)
             signal.signal(signal.SIGUSR1, lambda *_: self.stop_requested.set())
         exit_reason = "run ended"
@@ -267,8 +268,8 @@ class Controller:
                 if time.monotonic() >= end:
                     break
                 time.sleep(0.005)
-            if prev_term is not None:
-                signal.signal(signal.SIGTERM, prev_term)
+            for sig, handler in prev.items():
+                signal.signal(sig, handler)
         return self.report(exit_reason)
 
     def report(self, exit_reason: str = "") -> dict:
@@ -306,6 +307,8 @@ def main(argv=None) -> int:
     p.add_argument("--state-timeout", type=float, default=2.0, help="how long to wait for the first LowState (s)")
     p.add_argument("--stale-timeout", type=float, default=SafetyConfig.stale_timeout_s)
     p.add_argument("--max-tilt", type=float, default=SafetyConfig.max_tilt_deg, help="degrees")
+    p.add_argument("--frozen-joint", type=float, default=SafetyConfig.frozen_joint_s,
+                   help="s a joint's reading may stay bit-identical while the rest changes (0: no check)")
     p.add_argument("--no-wireless", action="store_true", help="do not read the wireless controller")
     p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                    help="run under SCHED_FIFO at this priority (1-99; needs root / CAP_SYS_NICE); 0: normal scheduling")
@@ -339,7 +342,8 @@ def main(argv=None) -> int:
     except RobotError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    safety = SafetyConfig(ramp_s=args.ramp, stale_timeout_s=args.stale_timeout, max_tilt_deg=args.max_tilt)
+    safety = SafetyConfig(ramp_s=args.ramp, stale_timeout_s=args.stale_timeout, max_tilt_deg=args.max_tilt,
+                          frozen_joint_s=args.frozen_joint)
     xml = Path(args.onnx).with_name(meta.model_file)
     ctl = Controller(tracker, link, source, safety, model_path=xml if xml.is_file() else None, state_timeout_s=args.state_timeout)
     if sys.stdin is not None and sys.stdin.isatty():
