@@ -176,7 +176,7 @@ def test_controller_reproduces_the_in_process_runner_and_ends_in_damping(bundle)
     tracker = OnnxTracker(onnx)
     link = LockstepLink(tracker, ref)
     ctl = Controller(tracker, link, FileSource(ref, tracker.meta), SafetyConfig(ramp_s=0.0, max_tilt_deg=180, frozen_joint_s=0))
-    report = ctl.run(seconds=5.0, damping_hold_s=0.02)
+    report = ctl.run(seconds=1.0, damping_hold_s=0.02)
     assert link.policy_steps == ref.num_frames - 1 == report["track_steps"]
     assert link.metrics.result()["mpjpe_mm"] == pytest.approx(inproc.mpjpe_mm, rel=1e-6)
     reasons = [e["reason"] for e in report["safety_events"]]
