@@ -322,6 +322,20 @@ def test_ctrl_c_ends_in_damping_at_the_robot(bundle, tmp_path):
 
 
 @dds
+def test_sigusr1_is_an_operator_stop(bundle, tmp_path):
+    from rgmt.deploy.sim2sim import run_over_dds
+
+    onnx, ref_path = bundle
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=3.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(0.5, signal.SIGUSR1))
+    report = run["controller"]
+    assert report is not None, run["controller_stderr"]
+    assert [e["reason"] for e in report["safety_events"]] == ["state received", "operator_stop"]
+    arrivals = np.load(run["robot_log"])["arrivals"]
+    damping = arrivals[arrivals[:, 2] > 0, 0]
+    assert damping.min() >= run["signal_time"] and damping.min() - run["signal_time"] < 0.1
+
+
+@dds
 def test_teleop_replay_through_the_network_into_the_simulated_robot(bundle, tmp_path):
     """A clip replayed at 30 Hz with jitter, drops, reordering and bad messages drives the simulated
     robot through the controller; bad messages are counted and dropped, nothing crashes."""
