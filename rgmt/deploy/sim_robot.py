@@ -209,6 +209,8 @@ class SimulatedG1:
                 delay = wake - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+        except KeyboardInterrupt:  # Ctrl-C ends the simulation like SIGTERM: the log is still written
+            pass
         finally:
             signal.signal(signal.SIGTERM, prev)
         summary = {"physics_steps": step, "publications": seq, "commands_received": len(arrivals), "overruns": overruns,
