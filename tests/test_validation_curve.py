@@ -1,0 +1,31 @@
+"""benchmarks/validation_curve.py: checkpoints of a run on held-out motions, against samples and hours."""
+
+from __future__ import annotations
+
+import json
+
+from tests.scripts import REPO, load_script
+from tests.test_motion_selection import _csv
+
+
+def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, monkeypatch):
+    mod = load_script(REPO / "benchmarks" / "validation_curve.py", "bench_validation_curve")
+    run = smoke_checkpoint.parent.parent  # the smoke run: iter_000001.pt, iter_000002.pt
+    clip = _csv(tmp_path / "held_out.csv", T=45)
+    out = tmp_path / "val"
+    argv = ["--run", str(run), "--motions", str(clip), "--every", "1", "--seeds", "1", "--segment-s", "0.6", "--out", str(out)]
+    assert mod.main(argv) == 0
+    rows = mod.read_curve(out / "curve.csv")
+    assert [r["iteration"] for r in rows] == [1, 2]
+    assert [r["samples"] for r in rows] == [32, 64]  # smoke preset: 4 envs x 8 steps per iteration
+    assert 0 < rows[0]["train_hours"] < rows[1]["train_hours"]
+    assert all(0.0 <= r["success"] <= 1.0 and r["mpjpe_mm"] > 0 for r in rows)
+    assert set(json.loads((out / "baselines.json").read_text())) == {"zero-residual"}
+    assert (out / "curve.png").stat().st_size > 0
+
+    # a rerun evaluates nothing that is already in curve.csv
+    calls = []
+    monkeypatch.setattr("rgmt.evaluation.evaluate", lambda *a, **k: calls.append(a) or (_ for _ in ()).throw(AssertionError))
+    assert mod.main(argv) == 0 and calls == []
+    assert mod.main(["--plot", str(out / "curve.csv"), "--out", str(tmp_path / "again.png")]) == 0
+    assert (tmp_path / "again.png").is_file()
