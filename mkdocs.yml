@@ -65,6 +65,7 @@ nav:
       - The noise sweep: guides/noise-sweep.md
       - Export to ONNX, run without torch: guides/export.md
       - Stream a reference in real time: guides/streaming.md
+      - Run on the Unitree G1 (DDS): guides/robot.md
       - Use rgmt in your own loop: guides/own-loop.md
   - Results:
       - results/index.md
