@@ -9,6 +9,7 @@ compares with the in-process plain-MuJoCo runner on the same reference. Writes
 
     success, mpjpe_mm            over DDS (simulated robot's ground truth)
     latency_ms {p50, p99}        state publication -> command computed from it arriving at the robot
+    latency_parts_ms             the same split: publish -> read, read -> command sent, sent -> arrival
     commands_received            distinct commands the robot received
     safety_events                the supervisor's transitions
     in_process {success, mpjpe_mm}
@@ -90,6 +91,7 @@ def main(argv=None) -> int:
     report = {
         "success": bool(dds["success"]), "mpjpe_mm": dds["mpjpe_mm"],
         "latency_ms": {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"], "samples": lat["n"]},
+        "latency_parts_ms": dds["latency_parts_ms"],
         "commands_received": run["robot"].get("commands_received"),
         "safety_events": run["controller"]["safety_events"],
         "in_process": {"success": inproc.success, "mpjpe_mm": inproc.mpjpe_mm, "fell_at_step": inproc.fell_at_step},

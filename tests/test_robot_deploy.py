@@ -271,6 +271,9 @@ def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
     res = analyze(report, run["robot_log"], load_reference(ref_path), read_metadata(onnx))
     assert res["tracked_steps"] > 5 and np.isfinite(res["mpjpe_mm"])
     assert res["latency_ms"]["n"] > 5 and 0 < res["latency_ms"]["p50"] < 20
+    parts = res["latency_parts_ms"]  # the three legs of a command's way are each positive and add up to the total
+    assert set(parts) == {"publish_to_read", "read_to_sent", "sent_to_arrival"} and all(p["p50"] > 0 for p in parts.values())
+    assert sum(p["p50"] for p in parts.values()) == pytest.approx(res["latency_ms"]["p50"], rel=0.5)
 
 
 FAULTS = {  # fault -> (expected reason, allowed time to damping in ms, extra controller args)

@@ -178,10 +178,10 @@ class Controller:
         q = self._last_q if self._last_q is not None else np.zeros(len(self.kp))
         return self.link.write(q, np.zeros_like(self.kp), self.damping_kd)
 
-    def _log(self, now, st, mode, frame, crc) -> None:
+    def _log(self, now, st, mode, frame, crc, sent=None) -> None:
         """One control step: time, the state's stamp, the mode, the reference frame tracked (None
         outside ``track``) and the CRC of the command sent (:func:`rgmt.deploy.unitree.command_crc`)."""
-        self.steps.append({"t": now, "stamp": st.stamp, "mode": mode, "frame": frame, "crc": crc})
+        self.steps.append({"t": now, "stamp": st.stamp, "mode": mode, "frame": frame, "crc": crc, "sent": sent})
 
     # ------------------------------------------------------------------ loop
     def run(self, seconds: float | None = None, damping_hold_s: float = 0.2) -> dict:
@@ -209,7 +209,7 @@ class Controller:
                 if self.stop_requested.is_set() or sup.stop_pressed(st.keys):
                     sup.trip("operator_stop", now, "stop key" if self.stop_requested.is_set() else "wireless controller stop button")
                 self.source.poll()
-                crc, frame = None, None
+                crc, frame, sent = None, None, None
                 if sup.mode == "ramp":
                     never = not self.source.ever_received()
                     if never and now - start > self.source_wait_s:
@@ -238,11 +238,12 @@ class Controller:
                         if not (sup.check_finite("observation", obs, now) or sup.check_finite("action", action, now)
                                 or sup.check_finite("joint targets", targets, now)):
                             crc, frame = self.link.write(targets, self.kp, self.kd), k
+                            sent = time.monotonic()
                             k += 1
                             self.track_steps = k
                 if sup.damping and crc is None:
                     crc = self._damp()
-                self._log(now, st, sup.mode, frame, crc)
+                self._log(now, st, sup.mode, frame, crc, sent)
                 if seconds is not None and now - start >= seconds:
                     exit_reason = f"--seconds {seconds:g} reached"
                     break

@@ -250,10 +250,13 @@ def analyze(controller_report: dict, robot_log, reference, meta, max_steps: int 
     bids = np.array([names.index(b) for b in reference.body_names])
     body_pos, root = log["body_pos"], log["root"]
     steps = controller_report["steps"]
-    latency = []
+    latency, parts = [], []  # parts: (state publication -> read, read -> command sent, sent -> arrival) in ms
     for st in steps:
         if st["mode"] == "track" and st["frame"] is not None and st["crc"] in arrival and int(st["stamp"]) in pub:
-            latency.append(1000.0 * (arrival[st["crc"]] - pub[int(st["stamp"])][0]))
+            t_pub, t_arr = pub[int(st["stamp"])][0], arrival[st["crc"]]
+            latency.append(1000.0 * (t_arr - t_pub))
+            if st.get("sent") is not None:
+                parts.append((1000.0 * (st["t"] - t_pub), 1000.0 * (st["sent"] - st["t"]), 1000.0 * (t_arr - st["sent"])))
     ridx = reference.body_names.index(meta.root_body)
     metrics = TrackingMetrics(ridx, np.array([reference.body_names.index(b) for b in meta.keypoint_bodies]))
     tracked, fell_at, started = 0, None, False
@@ -289,6 +292,10 @@ def analyze(controller_report: dict, robot_log, reference, meta, max_steps: int 
         "latency_ms": {"p50": float(np.percentile(lat, 50)) if len(lat) else None,
                        "p99": float(np.percentile(lat, 99)) if len(lat) else None,
                        "max": float(lat.max()) if len(lat) else None, "n": int(len(lat))},
+        # where the latency goes: waiting for the state, the controller's step, the SDK writer and DDS
+        "latency_parts_ms": {name: {"p50": float(np.percentile(col, 50)), "p99": float(np.percentile(col, 99))}
+                             for name, col in zip(("publish_to_read", "read_to_sent", "sent_to_arrival"), np.asarray(parts).T)}
+                            if parts else None,
     }
 
 
