@@ -73,6 +73,7 @@ nav:
       - The cpu preset's settings: results/cpu-preset.md
       - The turn study: results/turn.md
       - The walking segment: results/walking.md
+      - Walking across people (LAFAN1): results/walking-corpus.md
       - Released trackers (TWIST2): results/peers.md
       - Noise sweeps and attention: results/robustness.md
       - Benchmarks: results/benchmarks.md

@@ -262,10 +262,13 @@ def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
     from rgmt.deploy.sim_robot import analyze
 
     onnx, ref_path = bundle
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5, controller_args=["--max-tilt", "180"])
+    # an untrained smoke policy on a loaded machine may tip or over-bend a joint: this test is about
+    # the DDS path and its latency, so only those two checks are widened (the fault tests keep them)
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5,
+                       controller_args=["--max-tilt", "180", "--joint-limit-margin", "3.0"])
     report = run["controller"]
     assert run["controller_rc"] == 0 and report is not None, run["controller_stderr"]
-    assert [e["reason"] for e in report["safety_events"]][:2] == ["state received", "ramp done"]
+    assert [e["reason"] for e in report["safety_events"]][:2] == ["state received", "ramp done"], report["safety_events"]
     assert report["safety_events"][-1]["mode_to"] == "damping"
     assert run["robot"]["commands_received"] >= 40  # 50 Hz for ~1 s
     res = analyze(report, run["robot_log"], load_reference(ref_path), read_metadata(onnx))

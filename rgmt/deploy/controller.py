@@ -308,6 +308,7 @@ def main(argv=None) -> int:
     p.add_argument("--state-timeout", type=float, default=2.0, help="how long to wait for the first LowState (s)")
     p.add_argument("--stale-timeout", type=float, default=SafetyConfig.stale_timeout_s)
     p.add_argument("--max-tilt", type=float, default=SafetyConfig.max_tilt_deg, help="degrees")
+    p.add_argument("--joint-limit-margin", type=float, default=SafetyConfig.joint_limit_margin, help="rad beyond a joint's range")
     p.add_argument("--frozen-joint", type=float, default=SafetyConfig.frozen_joint_s,
                    help="s a joint's reading may stay bit-identical while the rest changes (0: no check)")
     p.add_argument("--no-wireless", action="store_true", help="do not read the wireless controller")
@@ -344,6 +345,7 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     safety = SafetyConfig(ramp_s=args.ramp, stale_timeout_s=args.stale_timeout, max_tilt_deg=args.max_tilt,
+                          joint_limit_margin=args.joint_limit_margin,
                           frozen_joint_s=args.frozen_joint)
     xml = Path(args.onnx).with_name(meta.model_file)
     ctl = Controller(tracker, link, source, safety, model_path=xml if xml.is_file() else None, state_timeout_s=args.state_timeout)
