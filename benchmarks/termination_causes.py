@@ -24,8 +24,8 @@ from torchrl.envs.utils import step_mdp
 EFFECTORS = "LRlr"  # rgmt.robot.g1.END_EFFECTOR_BODIES: left/right ankle, left/right wrist
 
 
-def causes(base) -> list[str]:
-    """Per env, the termination conditions that hold in the env's current state (e.g. ``"HE[l]"``)."""
+def causes(base, rows: list[int]) -> list[str]:
+    """For the envs ``rows``, the termination conditions that hold in their current state (e.g. ``"HE[l]"``)."""
     from rgmt.envs import terminations as term
 
     st, ref = base.sim.state, base._reference(base.clip, base.frame)
@@ -35,7 +35,7 @@ def causes(base) -> list[str]:
     o = term.anchor_orientation_error(rk["body_quat_w"][:, a], fk["body_quat_w"][:, a], t.orientation_threshold)
     ee = (fk["body_pos_w"][:, base._ee_kp, 2] - rk["body_pos_w"][:, base._ee_kp, 2]).abs() > t.end_effector_height_threshold
     out = []
-    for i in range(base.num_envs):
+    for i in rows:
         e = "".join(EFFECTORS[j] for j in range(ee.shape[1]) if ee[i, j])
         out.append(("H" if h[i] else "") + ("O" if o[i] else "") + (f"E[{e}]" if e else ""))
     return out
@@ -71,9 +71,9 @@ def main(argv=None) -> int:
             td = env.step(pol.actor(td))
             done = td["next", "terminated"].squeeze(-1)
             if done.any():
-                why = causes(base)
-                for i in done.nonzero().squeeze(-1).tolist():
-                    counts[why[i] or "other"] += 1
+                rows = done.nonzero().squeeze(-1).tolist()
+                for why in causes(base, rows):
+                    counts[why or "other"] += 1
                 lengths += td["next", "step_count"].squeeze(-1)[done].tolist()
             td = env.maybe_reset(step_mdp(td))
     env.close()

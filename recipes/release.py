@@ -68,13 +68,11 @@ def markdown_tables(metrics: dict) -> str:
     subsets = [*first["subsets"]] if first.get("subsets") else []
     lines = []
     for s in [*subsets, "all"]:
-        segs = None
         lines += [f"**{s}**", "", "| policy | success | survival | E_MPJPE (mm) | E_MPKPE (mm) | E_yaw (deg) |", "|---|---|---|---|---|---|"]
         for name, r in policies.items():
             m = r["aggregate"] if s == "all" else r["subsets"].get(s)
             if m is None:
                 continue
-            segs = m.get("segments", segs)
             lines.append(f"| {name} | {100 * m['success']:.1f} % | {100 * m['survival']:.1f} % | {m['mpjpe_mm']:.1f} | "
                          f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
         lines.append("")
