@@ -16,8 +16,11 @@ compares with the in-process plain-MuJoCo runner on the same reference. Writes
     checks                       |ΔE_MPJPE| <= max(5 mm, 10 %), same success, p99 <= 5 ms
 
 and beside it the reference (``reference.npz``), the controller's log and the robot's log.
-Latencies depend on the machine's load: note what else ran (``load_average`` in the report);
-``--realtime 10`` runs both processes under SCHED_FIFO (root), as the robot's computer should.
+Latencies depend on the machine's load: note what else ran (``load_average`` in the report).
+By default the robot and the controller are pinned to different CPUs (``--robot-cpus``,
+``--controller-cpus``), as a robot and its control computer are two machines; sharing the cores
+doubled the p99 here (docs/guides/robot.md). ``--realtime 10`` runs both under SCHED_FIFO (root).
+``--hang`` keeps the robot in its gantry throughout, to time every step of a policy that falls.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from pathlib import Path
 
 from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, run_clip
 from rgmt.deploy.reference import load_reference
-from rgmt.deploy.sim2sim import run_over_dds
+from rgmt.deploy.sim2sim import resolve_cpus, run_over_dds
 from rgmt.deploy.sim_robot import analyze
 
 
@@ -55,6 +58,17 @@ def main(argv=None) -> int:
                         "reference's first-frame velocities like the in-process runner's start)")
     p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                    help="run both processes under SCHED_FIFO at this priority (needs root / CAP_SYS_NICE); 0: normal scheduling")
+    p.add_argument("--controller-cpus", default="auto",
+                   help="pin the controller to these CPUs (e.g. 1); auto: the last CPU where there are two or more; none: any")
+    p.add_argument("--robot-cpus", default="auto",
+                   help="pin the simulated robot to these CPUs (e.g. 0); auto: the first CPU where there are two or more; none: any")
+    p.add_argument("--hang", action="store_true",
+                   help="keep the robot in its gantry for the whole run: latency over every step, whatever the policy's "
+                        "tracking (E_MPJPE and success are then not compared)")
+    p.add_argument("--robot-poll", type=float, default=0.0001,
+                   help="s between the simulated robot's reads of the incoming command: how exactly arrivals are timed")
+    p.add_argument("--controller-arg", action="append", default=[], metavar="ARG",
+                   help="pass ARG on to the controller (python -m rgmt.deploy.controller --help), e.g. --controller-arg=--no-warm-up")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -79,9 +93,14 @@ def main(argv=None) -> int:
     # released, with that frame's velocities, just before the first policy step: the in-process
     # runner's reference-state start, so the comparison isolates the deployment path.
     robot_args = [] if args.physical_start else ["--gantry-s", str(max(args.ramp - 0.005, 0.0)), "--release-velocity"]
+    if args.hang:
+        robot_args = ["--gantry-s", str(args.ramp + steps * meta.control_dt + 60.0)]
+    robot_cpus, controller_cpus = resolve_cpus(args.robot_cpus, args.controller_cpus)
     rt = ["--realtime", str(args.realtime)]
+    robot_args += rt + ["--poll", str(args.robot_poll)] + (["--cpus", robot_cpus] if robot_cpus else [])
+    controller_args = rt + (["--cpus", controller_cpus] if controller_cpus else []) + list(args.controller_arg)
     run = run_over_dds(args.onnx, ref_path, out, interface=args.interface, seconds=args.ramp + steps * meta.control_dt + 0.3,
-                       ramp_s=args.ramp, robot_args=robot_args + rt, controller_args=rt)
+                       ramp_s=args.ramp, robot_args=robot_args, controller_args=controller_args)
     if run["controller"] is None:
         print(run["controller_stderr"], file=sys.stderr)
         raise SystemExit(f"the controller wrote no report (rc {run['controller_rc']})")
@@ -95,15 +114,17 @@ def main(argv=None) -> int:
         "commands_received": run["robot"].get("commands_received"),
         "safety_events": run["controller"]["safety_events"],
         "in_process": {"success": inproc.success, "mpjpe_mm": inproc.mpjpe_mm, "fell_at_step": inproc.fell_at_step},
-        "checks": {"mpjpe_within_tolerance": bool(abs(dds["mpjpe_mm"] - inproc.mpjpe_mm) <= tol),
-                   "mpjpe_tolerance_mm": tol, "same_success": bool(dds["success"] == inproc.success),
+        "checks": {"mpjpe_within_tolerance": None if args.hang else bool(abs(dds["mpjpe_mm"] - inproc.mpjpe_mm) <= tol),
+                   "mpjpe_tolerance_mm": tol, "same_success": None if args.hang else bool(dds["success"] == inproc.success),
                    "latency_p99_le_5ms": bool(lat["p99"] is not None and lat["p99"] <= 5.0)},
         "details": {"clip": ref.name, "steps": steps, "tracked_steps": dds["tracked_steps"], "fell_at_step": dds["fell_at_step"],
                     "mpkpe_mm": dds["mpkpe_mm"], "in_process_mpkpe_mm": inproc.mpkpe_mm, "ramp_s": args.ramp,
-                    "start": "at rest, released at the first command" if args.physical_start else
+                    "start": "hung in the gantry for the whole run" if args.hang else
+                             "at rest, released at the first command" if args.physical_start else
                              "gantry through the ramp, released with the reference's first-frame velocities",
                     "interface": args.interface, "robot": run["robot"], "controller_exit": run["controller"]["exit_reason"],
-                    "scheduling": run["controller"].get("scheduling"),
+                    "scheduling": run["controller"].get("scheduling"), "robot_cpus": robot_cpus,
+                    "controller_cpus": controller_cpus, "robot_poll_s": args.robot_poll,
                     "load_average": os.getloadavg(), "cpus": os.cpu_count(), "onnx": str(args.onnx)},
     }
     (out / "report.json").write_text(json.dumps(report, indent=2))

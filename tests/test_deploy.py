@@ -154,6 +154,9 @@ def test_numpy_quaternions_match_torch():
     assert np.allclose(npmath.quat_apply_inverse(an, vn), tq.quat_apply_inverse(a, v).numpy())
     assert np.allclose(npmath.quat_log(an), tq.quat_log(a).numpy(), atol=1e-9)
     assert np.allclose(npmath.quat_slerp(an, bn, 0.3), tq.quat_slerp(a, b, 0.3).numpy())
+    gravity = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64).expand(64, 3)
+    assert np.allclose(npmath.projected_gravity(an), tq.quat_apply_inverse(a, gravity).numpy())
+    assert np.allclose(npmath.projected_gravity(an[0]), npmath.projected_gravity(an)[0])  # one quaternion, as on the robot
 
 
 def test_runner_matches_env_where_the_start_is_clamped(bundle, shared_motions, tmp_path):

@@ -200,6 +200,51 @@ def test_every_exit_path_ends_in_damping(bundle, exc):
     assert ctl.supervisor.damping and ctl.supervisor.events[-1].reason == "exit" and link.damping_writes > 0
 
 
+def test_warm_up_reruns_the_network_and_changes_nothing(bundle):
+    """The controller reruns the last inputs before each step (caches); actions stay the same."""
+    onnx, ref_path = bundle
+    ref = load_reference(ref_path)
+    from rgmt.deploy.mujoco_runner import offline_commands
+
+    plain, warmed = OnnxTracker(onnx), OnnxTracker(onnx)
+    warmed.warm_up()  # before any step: nothing to rerun
+    cmds = offline_commands(ref, plain.meta)
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        q = ref.joint_pos[k] + 0.05 * rng.standard_normal(29)
+        state = (ref.root_quat[k], 0.1 * rng.standard_normal(3), q, rng.standard_normal(29))
+        a = plain.step(*state, cmds(k))[1]
+        warmed.warm_up()
+        b = warmed.step(*state, cmds(k))[1]
+        assert np.array_equal(a, b)
+    assert np.array_equal(plain.history, warmed.history) and np.array_equal(plain.last_action, warmed.last_action)
+
+
+def test_cpu_pinning_choices_and_errors():
+    import os
+
+    from rgmt.deploy.sim2sim import resolve_cpus
+    from rgmt.deploy.unitree import pin_cpus
+
+    allowed = sorted(os.sched_getaffinity(0))
+    robot, controller = resolve_cpus("auto", "auto")
+    if len(allowed) >= 2:
+        assert (robot, controller) == (str(allowed[0]), str(allowed[-1]))
+    else:
+        assert robot is controller is None
+    assert resolve_cpus("none", "3") == (None, "3") and resolve_cpus("", None) == (None, None)
+    assert pin_cpus(None) == "any CPU"
+    with pytest.raises(RobotError, match="expected CPU numbers"):
+        pin_cpus("one")
+    with pytest.raises(RobotError, match="cannot pin to CPUs '4096'"):
+        pin_cpus("4096")
+    result = {}
+    worker = threading.Thread(target=lambda: result.update(line=pin_cpus(str(allowed[-1])), now=os.sched_getaffinity(0)))
+    worker.start()
+    worker.join()  # pinned in a thread of its own: affinity is per thread, this one keeps its CPUs
+    assert result == {"line": f"CPUs {allowed[-1]}", "now": {allowed[-1]}} and sorted(os.sched_getaffinity(0)) == allowed
+
+
 # ------------------------------------------------------------------ teleoperation messages
 def _pose(i=0):
     return teleop.encode_pose(i, 1.5 + i * 0.02, [0, 0, 0.8], [1, 0, 0, 0], np.linspace(-0.5, 0.5, 29))
@@ -264,8 +309,12 @@ def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
     onnx, ref_path = bundle
     # an untrained smoke policy on a loaded machine may tip or over-bend a joint: this test is about
     # the DDS path and its latency, so only those two checks are widened (the fault tests keep them)
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5,
-                       controller_args=["--max-tilt", "180", "--joint-limit-margin", "3.0"])
+    from rgmt.deploy.sim2sim import resolve_cpus
+
+    robot_cpus, controller_cpus = resolve_cpus("auto", "auto")  # as recipes/sim2sim.py runs them
+    pin = lambda cpus: ["--cpus", cpus] if cpus else []  # noqa: E731
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5, robot_args=pin(robot_cpus),
+                       controller_args=["--max-tilt", "180", "--joint-limit-margin", "3.0", *pin(controller_cpus)])
     report = run["controller"]
     assert run["controller_rc"] == 0 and report is not None, run["controller_stderr"]
     assert [e["reason"] for e in report["safety_events"]][:2] == ["state received", "ramp done"], report["safety_events"]

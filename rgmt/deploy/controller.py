@@ -16,6 +16,7 @@ Torch-free: numpy, onnxruntime, mujoco (joint ranges) and the Unitree SDK bindin
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -140,7 +141,7 @@ class Controller:
 
     def __init__(self, tracker: OnnxTracker, link, source, safety: SafetyConfig | None = None,
                  model_path: str | Path | None = None, state_timeout_s: float = 2.0, fresh_wait_s: float = 0.0025,
-                 source_wait_s: float = 10.0):
+                 source_wait_s: float = 10.0, fresh_poll_s: float = 0.0001, warm_up: bool = True):
         self.tracker, self.link, self.source = tracker, link, source
         self.meta = tracker.meta
         check_policy_for_robot(self.meta)
@@ -154,6 +155,7 @@ class Controller:
         if not (self.damping_kd > 0).all():
             raise ValueError("damping needs kd > 0 on every motor")
         self.state_timeout_s, self.fresh_wait_s = float(state_timeout_s), float(fresh_wait_s)
+        self.fresh_poll_s, self.warm_up = float(fresh_poll_s), bool(warm_up)
         self.source_wait_s = float(source_wait_s)  # how long to wait for a network source's first pose
         self.stop_requested = threading.Event()  # operator stop (Enter, SIGUSR1)
         self.steps: list[dict] = []
@@ -168,7 +170,8 @@ class Controller:
         st = self.link.read()
         sig = st.signature()
         while time.monotonic() < end:
-            time.sleep(0.0001)
+            if self.fresh_poll_s > 0:
+                time.sleep(self.fresh_poll_s)
             nxt = self.link.read()
             if nxt.signature() != sig:
                 return nxt
@@ -192,6 +195,9 @@ class Controller:
             signal.signal(signal.SIGTERM, _raise_interrupt)
             signal.signal(signal.SIGUSR1, lambda *_: self.stop_requested.set())
         exit_reason = "run ended"
+        gc_was_enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()  # a collection inside a step is a millisecond late; the loop makes no reference cycles
         try:
             st = self.link.wait_for_state(self.state_timeout_s)
             start = time.monotonic()
@@ -199,6 +205,14 @@ class Controller:
             q_start, ramp_t0, k = st.q.copy(), None, 0
             next_tick = start
             while True:
+                # the reference side of this step depends on no measurement: prepare it before the
+                # state arrives, so the state-to-command time is the policy's alone
+                self.source.poll()
+                t_prep = time.monotonic()
+                command = (self.source.command(k, next_tick) if sup.mode == "track" and not self.source.ended(k)
+                           and not self.source.lost(t_prep, self.safety.source_timeout_s) else None)
+                if command is not None and self.warm_up:
+                    self.tracker.warm_up()
                 st = self._read_fresh()
                 now = time.monotonic()
                 fresh = sup.fresh(st.signature(), now)
@@ -208,7 +222,6 @@ class Controller:
                     self._last_q = st.q
                 if self.stop_requested.is_set() or sup.stop_pressed(st.keys):
                     sup.trip("operator_stop", now, "stop key" if self.stop_requested.is_set() else "wireless controller stop button")
-                self.source.poll()
                 crc, frame, sent = None, None, None
                 if sup.mode == "ramp":
                     never = not self.source.ever_received()
@@ -234,7 +247,9 @@ class Controller:
                     elif self.source.ended(k):
                         sup.trip("reference_end", now, f"after {k} policy steps")
                     else:
-                        targets, action, obs = self.tracker.step(st.quat, st.gyro, st.q, st.dq, self.source.command(k, now))
+                        if command is None:  # the first step after the ramp
+                            command = self.source.command(k, now)
+                        targets, action, obs = self.tracker.step(st.quat, st.gyro, st.q, st.dq, command)
                         if not (sup.check_finite("observation", obs, now) or sup.check_finite("action", action, now)
                                 or sup.check_finite("joint targets", targets, now)):
                             crc, frame = self.link.write(targets, self.kp, self.kd), k
@@ -271,6 +286,8 @@ class Controller:
                 time.sleep(0.005)
             for sig, handler in prev.items():
                 signal.signal(sig, handler)
+            if gc_was_enabled:
+                gc.enable()
         return self.report(exit_reason)
 
     def report(self, exit_reason: str = "") -> dict:
@@ -314,12 +331,15 @@ def main(argv=None) -> int:
     p.add_argument("--no-wireless", action="store_true", help="do not read the wireless controller")
     p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                    help="run under SCHED_FIFO at this priority (1-99; needs root / CAP_SYS_NICE); 0: normal scheduling")
+    p.add_argument("--fresh-poll", type=float, default=0.0001, help="s between reads while waiting for the next LowState (0: spin)")
+    p.add_argument("--no-warm-up", action="store_true", help="do not rerun the network before each step (OnnxTracker.warm_up)")
+    p.add_argument("--cpus", default=None, help="pin the control loop (not the SDK's threads) to these CPUs, e.g. 1 or 2,3")
     p.add_argument("--log", default=None, help="write the run's report (events, per-step log) here as JSON")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, format="%(asctime)s %(name)s: %(message)s")
 
-    from rgmt.deploy.unitree import G1Link, set_realtime
+    from rgmt.deploy.unitree import G1Link, pin_cpus, set_realtime
 
     tracker = OnnxTracker(args.onnx)
     meta = tracker.meta
@@ -341,6 +361,9 @@ def main(argv=None) -> int:
             delay = lookahead * meta.control_dt + 0.1 if args.teleop_delay is None else args.teleop_delay
             source = NetworkSource(receiver, delay)
         link = G1Link(args.interface, meta.joint_names, read_wireless=not args.no_wireless)
+        # after the SDK started its threads: only the control loop is pinned, so a state arriving
+        # while the loop computes is still delivered at once by a reader thread on another CPU
+        scheduling += f", control loop on {pin_cpus(args.cpus)}"
     except RobotError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -348,7 +371,8 @@ def main(argv=None) -> int:
                           joint_limit_margin=args.joint_limit_margin,
                           frozen_joint_s=args.frozen_joint)
     xml = Path(args.onnx).with_name(meta.model_file)
-    ctl = Controller(tracker, link, source, safety, model_path=xml if xml.is_file() else None, state_timeout_s=args.state_timeout)
+    ctl = Controller(tracker, link, source, safety, model_path=xml if xml.is_file() else None, state_timeout_s=args.state_timeout,
+                     fresh_poll_s=args.fresh_poll, warm_up=not args.no_warm_up)
     if sys.stdin is not None and sys.stdin.isatty():
         _stdin_stop(ctl.stop_requested)
         print("press Enter to stop (damping)", file=sys.stderr)

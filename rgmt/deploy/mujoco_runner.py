@@ -47,6 +47,7 @@ class OnnxTracker:
         self.action_scale = np.asarray(m.action_scale, dtype=np.float64)
         self.history: np.ndarray | None = None
         self.last_action = np.zeros(len(m.joint_names), dtype=np.float32)
+        self._feeds: dict | None = None
 
     def reset(self) -> None:
         self.history = None
@@ -105,10 +106,18 @@ class OnnxTracker:
             if ref_root_orientation is None:
                 raise ValueError("this policy reads the reference root orientation (uses_ref_root_orientation); pass it to act()")
             feeds["actor_ref_root_orientation"] = np.asarray(ref_root_orientation, dtype=np.float32)[None]
+        self._feeds = feeds
         (action,) = self.session.run(["action"], feeds)
         a = np.clip(action[0], -self.meta.action_clip, self.meta.action_clip).astype(np.float32)
         self.last_action = a
         return a
+
+    def warm_up(self) -> None:
+        """Run the last step's inputs through the network again, changing nothing: after 20 ms idle
+        the first inference takes about twice as long (caches), so a robot loop calls this just
+        before it waits for the state it will act on (:mod:`rgmt.deploy.controller`)."""
+        if self._feeds is not None:
+            self.session.run(["action"], self._feeds)
 
     def targets(self, q_ref: np.ndarray, action: np.ndarray) -> np.ndarray:
         return q_ref + self.action_scale * action

@@ -24,8 +24,8 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack([
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
@@ -34,10 +34,17 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ], axis=-1)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~100 us per call on small arrays; the robot controller's step has ~1 ms in all
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def quat_apply(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     w, xyz = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(xyz, v)
-    return v + w * t + np.cross(xyz, t)
+    t = 2.0 * _cross(xyz, v)
+    return v + w * t + _cross(xyz, t)
 
 
 def quat_apply_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -75,15 +82,17 @@ def quat_yaw(q: np.ndarray) -> np.ndarray:
 
 def quat_to_tangent_normal(q: np.ndarray) -> np.ndarray:
     """The first two columns of the rotation matrix of ``q`` (wxyz), concatenated [..., 6]."""
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
                      2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
 
 
 def projected_gravity(q: np.ndarray) -> np.ndarray:
-    """Gravity direction (0, 0, −1) in the frame of ``q``."""
-    g = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=q.dtype), q.shape[:-1] + (3,))
-    return quat_apply_inverse(q, g)
+    """Gravity direction (0, 0, −1) in the frame of ``q``: minus the third row of its rotation
+    matrix, in closed form (it runs once per control step on the robot)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([2.0 * (w * y - x * z), -2.0 * (w * x + y * z), 2.0 * (x * x + y * y) - 1.0], axis=-1)
 
 
 def angular_velocity_world(q_prev: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:

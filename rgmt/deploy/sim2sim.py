@@ -31,6 +31,20 @@ def dds_lock(interface: str):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def resolve_cpus(robot: str | None, controller: str | None) -> tuple[str | None, str | None]:
+    """CPU choices for the two processes: ``auto``, the robot on the first CPU this process may
+    use and the controller on the last (with two or more; a robot and its control computer are two
+    machines, and sharing the cores raised the p99 latency here, docs/guides/robot.md); ``none``
+    or "": any CPU; anything else is passed on (``--cpus``)."""
+    allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    auto = (str(allowed[0]), str(allowed[-1])) if len(allowed) >= 2 else (None, None)
+
+    def pick(value, default):
+        return default if value == "auto" else None if value in (None, "", "none") else str(value)
+
+    return pick(robot, auto[0]), pick(controller, auto[1])
+
+
 def _wait_ready(proc: subprocess.Popen, stdout: Path, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:

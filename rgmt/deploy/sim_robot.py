@@ -326,13 +326,16 @@ def main(argv=None) -> int:
     p.add_argument("--release-velocity", action="store_true",
                    help="at the gantry's release give the robot the --start frame's velocities (the in-process runner's start)")
     p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY", help="run under SCHED_FIFO at this priority (needs root)")
+    p.add_argument("--cpus", default=None, help="pin the simulated robot (and the SDK's threads) to these CPUs, e.g. 0")
+    p.add_argument("--poll", type=float, default=0.0005, help="s between two reads of the incoming command (sets how exactly arrivals are timed)")
     p.add_argument("--log", default=None, help=".npz log (ground truth, publications, command arrivals, faults)")
     args = p.parse_args(argv)
-    from rgmt.deploy.unitree import set_realtime
+    from rgmt.deploy.unitree import pin_cpus, set_realtime
 
-    print(set_realtime(args.realtime), flush=True)
+    print(f"{set_realtime(args.realtime)}, {pin_cpus(args.cpus)}", flush=True)
     robot = SimulatedG1(args.interface, args.model, args.start, args.start_frame, args.state_hz, args.fault,
-                        gantry_s=None if args.no_gantry else args.gantry_s, release_velocity=args.release_velocity)
+                        gantry_s=None if args.no_gantry else args.gantry_s, poll_s=args.poll,
+                        release_velocity=args.release_velocity)
     print("simulated G1 ready", flush=True)
     print(json.dumps(robot.run(args.seconds, args.log)), flush=True)
     return 0

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "G1_MOTOR_JOINTS", "KEY_BITS", "RobotError", "RobotState", "G1Link", "command_crc", "set_realtime", "import_sdk", "check_interface", "motor_order",
+    "G1_MOTOR_JOINTS", "KEY_BITS", "RobotError", "RobotState", "G1Link", "command_crc", "set_realtime", "pin_cpus", "import_sdk", "check_interface", "motor_order",
 ]
 
 # The G1's motor index order (Unitree's G1 29-DoF joint indices).
@@ -90,6 +90,29 @@ def set_realtime(priority: int) -> str:
         raise RobotError(f"cannot run under SCHED_FIFO priority {priority} ({err}); run as root / with CAP_SYS_NICE, "
                          "or without --realtime") from None
     return f"SCHED_FIFO priority {priority}"
+
+
+def pin_cpus(cpus: str | None) -> str:
+    """Pin the calling thread, and the threads it starts afterwards, to the CPUs in ``cpus``
+    (``"1"``, ``"2,3"``, ``"0-3"``; None or "" leaves them alone). Linux affinity is per thread:
+    called before the SDK starts its DDS threads it pins those too, called after it leaves them
+    free. A controller sharing its cores with a busy process waits for them: on this project's
+    2-core machine the simulated robot and the controller get one each (docs/guides/robot.md)."""
+    if not cpus:
+        return "any CPU"
+    import os
+
+    chosen: set[int] = set()
+    try:
+        for part in str(cpus).split(","):
+            lo, _, hi = part.strip().partition("-")
+            chosen.update(range(int(lo), int(hi or lo) + 1))
+        os.sched_setaffinity(0, chosen)
+    except ValueError:
+        raise RobotError(f"--cpus {cpus!r}: expected CPU numbers such as 1, 2,3 or 0-3") from None
+    except (AttributeError, OSError) as err:
+        raise RobotError(f"cannot pin to CPUs {cpus!r} ({err}); this machine has {os.cpu_count()} CPUs") from None
+    return "CPUs " + ",".join(map(str, sorted(chosen)))
 
 
 def motor_order(joint_names) -> np.ndarray:
