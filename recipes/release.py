@@ -54,6 +54,7 @@ def slim_checkpoint(source: Path, out: Path) -> dict:
         raise ValueError(f"{source}: not an rgmt training checkpoint (no {', '.join(missing)})")
     samples, hours = training_cost(ckpt)
     provenance = {"source_checkpoint": str(source), "source_sha256": sha256(source), "iteration": int(ckpt["iteration"]),
+                  "started_from": ckpt.get("pretraining"),  # run.init_from: the run it was fine-tuned from (cost included)
                   "samples": samples, "train_hours": round(hours, 3), "released": date.today().isoformat(),
                   "torch": torch.__version__}
     payload = {k: ckpt[k] for k in RELEASE_KEYS if k in ckpt} | {"release": provenance}

@@ -27,10 +27,11 @@ def check_release(folder: Path, motions) -> dict:
     from rgmt.deploy.metadata import read_metadata
     from rgmt.envs.tracking_env import make_library
     from rgmt.evaluation import EvaluationConfig, OnnxPolicy, evaluate, load_checkpoint_policy
-    from rgmt.training.checkpoint import load_checkpoint
+    from rgmt.training.checkpoint import load_checkpoint, training_cost
 
     ckpt = load_checkpoint(folder / "policy.pt")
     assert {"config", "actor", "release"} <= set(ckpt) and "optimizer" not in ckpt and "critic" not in ckpt
+    assert training_cost(ckpt) == (ckpt["release"]["samples"], ckpt["release"]["train_hours"])  # fine-tuning from it counts it
     library = make_library(motions, "cpu")
     pol = load_checkpoint_policy(folder / "policy.pt", library=library)
     meta = read_metadata(folder / "policy.onnx")

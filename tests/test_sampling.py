@@ -23,6 +23,7 @@ def test_adaptive_starts_uniform_over_time_without_failures():
 
 def test_failures_concentrate_starts_on_and_before_the_failing_bin():
     s = AdaptiveStartSampler(library(), bin_s=1.0, uniform_ratio=0.1, alpha=0.5, kernel_size=2, kernel_decay=0.5)
+    s.update(s.bin_clip, s.bin_first, torch.zeros(s.num_bins, dtype=torch.bool))  # every bin once, no failure
     clip = torch.zeros(50, dtype=torch.long)
     frame = torch.full((50,), 160)  # bin 3 of clip a
     s.update(clip, frame, torch.ones(50, dtype=torch.bool))
@@ -37,6 +38,33 @@ def test_failures_concentrate_starts_on_and_before_the_failing_bin():
     for _ in range(20):
         s.update(clip, frame, torch.zeros(50, dtype=torch.bool))
     assert s.failure_rate[3] < 0.01
+
+
+def test_rates_do_not_depend_on_how_often_a_bin_was_drawn():
+    """A bin drawn 200 times and one drawn once, both always failing, are equally hard: with
+    BeyondMimic's small alpha the raw EMA would weigh the first 150x more (a rich-get-richer loop)."""
+    s = AdaptiveStartSampler(library(), bin_s=1.0, uniform_ratio=0.0, alpha=0.001, kernel_size=1)
+    fail = torch.ones(200, dtype=torch.bool)
+    s.update(torch.zeros(200, dtype=torch.long), torch.full((200,), 10), fail)  # bin 0, 200 failures
+    s.update(torch.tensor([1]), torch.tensor([10]), torch.tensor([True]))  # bin 5 (clip b), one failure
+    s.update(torch.tensor([0]), torch.tensor([60]), torch.tensor([False]))  # bin 1, one success
+    r = s.rates()
+    assert torch.allclose(r[[0, 5]], torch.ones(2)) and r[1] == 0
+    assert torch.allclose(r[[2, 3, 4, 6, 7]], torch.full((5,), 2 / 3))  # never seen: the mean of the seen bins
+    p = s.probabilities()
+    assert torch.isclose(p[0], p[5]) and p[1] == 0
+    assert s.failure_rate[0] / s.failure_rate[5] > 150  # what the undivided EMA would have weighed
+
+
+def test_sampler_state_round_trip_and_legacy_states():
+    s = AdaptiveStartSampler(library(), alpha=0.01)
+    s.update(torch.tensor([0, 0, 1]), torch.tensor([10, 120, 30]), torch.tensor([True, False, True]))
+    t = AdaptiveStartSampler(library(), alpha=0.01)
+    t.load_state_dict(s.state_dict())
+    assert t.debiased and torch.equal(t.probabilities(), s.probabilities())
+    legacy = AdaptiveStartSampler(library(), alpha=0.01)
+    legacy.load_state_dict({"failure_rate": s.failure_rate.clone()})  # saved before the correction
+    assert not legacy.debiased and torch.equal(legacy.rates(), s.failure_rate)
 
 
 def test_uniform_sampler_has_no_state():

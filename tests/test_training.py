@@ -76,6 +76,39 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 
 
+def test_init_from_starts_from_another_runs_weights_and_counts_its_cost(tmp_path):
+    from rgmt.training.checkpoint import load_checkpoint, training_cost
+
+    args = ["--run.iterations", "2", "--run.evaluate", "false"]
+    cfg, _ = parse_config(smoke_args(tmp_path / "a", *args), recipe_defaults("train_full"))
+    Trainer(cfg, quiet=True).train()
+    src_path = tmp_path / "a" / "checkpoints" / "last.pt"
+    src = load_checkpoint(src_path)
+    cfg, _ = parse_config(smoke_args(tmp_path / "b", *args, "--run.init_from", str(src_path), "--run.iterations", "1"),
+                          recipe_defaults("train_full"))
+    tuned = Trainer(cfg, quiet=True)
+    assert tuned.iteration == 0
+    for k, v in tuned.actor.state_dict().items():  # starts from the source's weights...
+        assert torch.equal(v, src["actor"][k]), k
+    for k, v in tuned.critic.state_dict().items():
+        assert torch.equal(v, src["critic"][k]), k
+    assert tuned.optimizer.state_dict()["state"] == {}  # ...with a fresh optimiser
+    tuned.train()
+    out = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")
+    assert out["pretraining"]["checkpoint"] == str(src_path) and out["pretraining"]["iteration"] == 2
+    samples, hours = training_cost(out)
+    assert samples == 3 * 4 * 8 and hours > training_cost(src)[1] > 0  # 2 + 1 iterations of 4 envs x 8 steps
+    # a network that does not fit is named, not half-loaded
+    bad, _ = parse_config(smoke_args(tmp_path / "c", *args, "--run.init_from", str(src_path), "--model.n_embd", "16"),
+                          recipe_defaults("train_full"))
+    with pytest.raises(ValueError, match="model.n_embd: 32 there, 16 here"):
+        Trainer(bad, quiet=True)
+    other, _ = parse_config(smoke_args(tmp_path / "d", *args, "--run.init_from", str(src_path), "--transforms.ref_root_orientation", "true"),
+                            recipe_defaults("train_full"))
+    with pytest.raises(ValueError, match="weights do not fit this run's network"):
+        Trainer(other, quiet=True)
+
+
 def test_kl_target_anneals_only_when_asked_and_moves_the_thresholds():
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
     fixed = AdaptiveKLSchedule(opt, PPOConfig(target_kl=0.05))

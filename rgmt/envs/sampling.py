@@ -60,20 +60,37 @@ class AdaptiveStartSampler:
         self.bin_first = (torch.arange(self.num_bins, device=dev) - self.bin_offset[self.bin_clip]) * self.bin_frames
         self.bin_len = torch.minimum(library.clip_length[self.bin_clip] - self.bin_first, torch.tensor(self.bin_frames, device=dev))
         self.failure_rate = torch.zeros(self.num_bins, device=dev)
+        # episodes seen per bin: the EMA starts at 0, so a bin seen n times holds only
+        # 1 - (1 - alpha)^n of its rate. Without dividing that out, a corpus of ~1,900 one-second
+        # bins (each seen ~75 times in 1,200 iterations at alpha 0.001) weighs starts by how often
+        # a bin was drawn before, not by how often it fails (mean rate 0.07 where ~0.9 failed).
+        self.observations = torch.zeros(self.num_bins, device=dev)
+        self.debiased = True  # False only for samplers restored from states saved before the correction
         # kernel[k] weights a failure in bin b onto bin b - k (same clip only)
         self.kernel = torch.tensor([kernel_decay**k for k in range(max(1, kernel_size))], device=dev)
 
     def bin_of(self, clip: Tensor, frame: Tensor) -> Tensor:
         return self.bin_offset[clip] + torch.div(frame, self.bin_frames, rounding_mode="floor")
 
+    def rates(self) -> Tensor:
+        """Estimated failure rate of episodes starting in each bin; bins never seen get the mean."""
+        if not self.debiased:
+            return self.failure_rate
+        seen = self.observations > 0
+        weight = 1.0 - (1.0 - self.alpha) ** self.observations
+        est = torch.where(seen, self.failure_rate / weight.clamp_min(1e-12), torch.zeros_like(self.failure_rate))
+        fill = est.sum() / seen.sum().clamp_min(1)
+        return torch.where(seen, est, fill)
+
     def probabilities(self) -> Tensor:
         """Probability of each bin as a start bin."""
-        smoothed = torch.zeros_like(self.failure_rate)
+        rate = self.rates()
+        smoothed = torch.zeros_like(rate)
         for k, w in enumerate(self.kernel.tolist()):
-            src = torch.arange(k, self.num_bins, device=self.failure_rate.device)
+            src = torch.arange(k, self.num_bins, device=rate.device)
             dst = src - k
             same_clip = self.bin_clip[src] == self.bin_clip[dst]
-            smoothed.index_add_(0, dst[same_clip], w * self.failure_rate[src[same_clip]])
+            smoothed.index_add_(0, dst[same_clip], w * rate[src[same_clip]])
         time_share = self.bin_len.float() / self.bin_len.sum()
         total = smoothed.sum()
         fail_share = smoothed / total if total > 0 else time_share
@@ -97,12 +114,17 @@ class AdaptiveStartSampler:
         # EMA per observed bin; a bin seen k times in one batch moves k steps.
         step = 1.0 - (1.0 - self.alpha) ** count
         self.failure_rate = torch.where(seen, self.failure_rate + step * (rate - self.failure_rate), self.failure_rate)
+        self.observations = self.observations + count
 
     def state_dict(self) -> dict:
-        return {"failure_rate": self.failure_rate.clone()}
+        return {"failure_rate": self.failure_rate.clone(), "observations": self.observations.clone()}
 
     def load_state_dict(self, state: dict) -> None:
         self.failure_rate = state["failure_rate"].to(self.failure_rate.device)
+        # a state saved before the start-up correction resumes as it was trained (exact resume)
+        self.debiased = "observations" in state
+        if self.debiased:
+            self.observations = state["observations"].to(self.failure_rate.device)
 
 
 def entropy_of(probs: Tensor) -> float:

@@ -49,8 +49,19 @@ def training_cost(ckpt: dict) -> tuple[int, float]:
     """(samples collected, training hours) up to a checkpoint: iterations x envs x steps x ranks, and
     the sum of its logged ``perf/iteration_s`` (so evaluation and idle time between sessions are not
     counted)."""
+    if "release" in ckpt:  # a released policy (recipes/release.py) carries its cost in its provenance
+        return int(ckpt["release"]["samples"]), float(ckpt["release"]["train_hours"])
     cfg = ckpt["config"]
     it = int(ckpt["iteration"])
     samples = it * int(cfg["run"]["num_envs"]) * int(cfg["ppo"]["steps_per_env"]) * int(ckpt.get("world_size", 1))
     times = ckpt.get("history", {}).get("perf/iteration_s", [])
-    return samples, sum(float(v) for step, v in times if int(step) <= it) / 3600.0
+    hours = sum(float(v) for step, v in times if int(step) <= it) / 3600.0
+    pre = ckpt.get("pretraining") or {}  # a fine-tuned run (run.init_from) also cost what its start cost
+    return samples + int(pre.get("samples", 0)), hours + float(pre.get("hours", 0.0))
+
+
+def pretraining_record(path: str | Path, ckpt: dict) -> dict:
+    """What a fine-tuned run started from: the checkpoint, its motions and what it cost to train."""
+    samples, hours = training_cost(ckpt)
+    return {"checkpoint": str(path), "iteration": int(ckpt.get("iteration", 0)), "samples": samples, "hours": hours,
+            "motions": list(ckpt["config"]["run"].get("motions", [])), "from": ckpt.get("pretraining")}

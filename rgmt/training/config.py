@@ -46,6 +46,10 @@ class RunConfig:
     eval_max_segments_per_clip: int = 0  # 0 = every segment (whole clips)
     torch_threads: int = 0  # 0 = torch's default
     dist_timeout_s: float = 600.0  # under torchrun: a collective waiting longer than this ends the job
+    # fine-tune: start the actor (and the critic, where the checkpoint has one) from this checkpoint's
+    # weights (a run's or a release's, same arch and model config); optimiser, lr, start sampler,
+    # curriculum and iteration start fresh, and its samples and hours count in this run's cost
+    init_from: str = ""
 
 
 @dataclass

@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from rgmt.envs.tracking_env import REWARD_TERMS, make_library
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
 from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
-from rgmt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rgmt.training.checkpoint import load_checkpoint, pretraining_record, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig, apply_resume_overrides
 from rgmt.training.distributed import StopRequest
 from rgmt.training.distributed import setup as setup_distributed
@@ -88,6 +88,9 @@ class Trainer:
         )
         self.actor.to(self.device)
         self.critic.to(self.device)
+        self.pretraining = ckpt.get("pretraining") if ckpt is not None else None
+        if run.init_from and ckpt is None:
+            self.pretraining = self._init_weights(run.init_from)
         self.loss, self.gae = make_ppo_loss(self.actor, self.critic, cfg.ppo)
         self.params = list(self.loss.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.ppo.lr)
@@ -120,6 +123,24 @@ class Trainer:
         """This rank's RNG and sampler state in a checkpoint (rank 0's at the top level)."""
         return ckpt["ranks"][self.dist.rank] if "ranks" in ckpt else ckpt
 
+    def _init_weights(self, path: str) -> dict:
+        """Fine-tuning (``run.init_from``): the actor's and critic's weights from another checkpoint."""
+        src = load_checkpoint(path)
+        if "actor" not in src or "config" not in src:
+            raise ValueError(f"--run.init_from {path}: not an rgmt checkpoint (it has no actor or config)")
+        mine, theirs = self.cfg.to_dict(), src["config"]
+        diff = [f"{sec}.{k}: {theirs.get(sec, {}).get(k)!r} there, {v!r} here" for sec in ("arch", "model")
+                for k, v in mine[sec].items() if _plain(theirs.get(sec, {}).get(k)) != _plain(v)]
+        if diff:
+            raise ValueError(f"--run.init_from {path}: the network differs from this run's, so its weights do not fit: " + "; ".join(diff))
+        try:
+            self.actor.load_state_dict(src["actor"])
+            if "critic" in src:
+                self.critic.load_state_dict(src["critic"])
+        except RuntimeError as err:  # e.g. another observation layout (transforms.ref_root_orientation)
+            raise ValueError(f"--run.init_from {path}: its weights do not fit this run's network ({err})") from None
+        return pretraining_record(path, src)
+
     def _restart_episodes(self, iteration: int) -> None:
         seed = (self.cfg.run.seed + self.dist.rank) * 1_000_003 + iteration
         self.base_env.set_seed(seed)
@@ -140,6 +161,7 @@ class Trainer:
             "rng": rng_state(),
             "parameter_counts": parameter_counts(self.actor, self.critic),
             "world_size": self.dist.world_size,
+            "pretraining": self.pretraining,
         }
 
     def _load_state(self, ckpt: dict) -> None:
@@ -324,3 +346,10 @@ class Trainer:
         result = {"trained": trained.to_dict(), "zero_residual": zero.to_dict()}
         (self.run_dir / "evaluation.json").write_text(json.dumps(result, indent=2))
         return result
+
+
+def _plain(value):
+    """Config values as JSON would hold them (tuples as lists), to compare two configs."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
