@@ -41,6 +41,9 @@ def causes(base, rows: list[int]) -> list[str]:
     return out
 
 
+NOISE_FIELDS = ("pos_xy", "pos_z", "rot_roll_pitch", "rot_yaw", "lin_vel_xy", "lin_vel_z", "ang_vel_roll_pitch", "ang_vel_yaw", "joint_pos")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True)
@@ -49,6 +52,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--ankles-only", action="store_true", help="terminate on the ankles' heights only (not the wrists')")
+    p.add_argument("--start-noise", type=float, default=1.0,
+                   help="scale of the run's start-state noise ranges (BeyondMimic's; 0: clean reference starts)")
+    p.add_argument("--deterministic", action="store_true", help="the policy's mean actions instead of sampled ones")
     args = p.parse_args(argv)
 
     from rgmt.envs.tracking_env import make_library
@@ -60,12 +66,16 @@ def main(argv=None) -> int:
     pol = load_checkpoint_policy(args.checkpoint, library=library)
     cfg = pol.config
     cfg.env.fall_recovery.probability = 0.0
+    reset = cfg.env.reset
+    for name in NOISE_FIELDS:
+        setattr(reset, name, getattr(reset, name) * args.start_noise)
     env = make_env(library, args.num_envs, cfg.env, cfg.transforms, device="cpu", seed=args.seed)
     base = env.base_env
     if args.ankles_only:
         base._ee_kp = base._ee_kp[:2]
     counts, lengths = collections.Counter(), []
-    with torch.no_grad(), set_interaction_type(InteractionType.RANDOM):
+    mode = InteractionType.DETERMINISTIC if args.deterministic else InteractionType.RANDOM
+    with torch.no_grad(), set_interaction_type(mode):
         td = env.reset()
         for _ in range(args.steps):
             td = env.step(pol.actor(td))
@@ -79,7 +89,8 @@ def main(argv=None) -> int:
     env.close()
     total = sum(counts.values())
     print(f"{args.checkpoint}: {total} terminations, mean episode {statistics.mean(lengths) if lengths else float('nan'):.1f} steps"
-          f"{' (ankles-only termination)' if args.ankles_only else ''}")
+          f"{' (ankles-only termination)' if args.ankles_only else ''}, start noise x{args.start_noise:g}, "
+          f"{'mean' if args.deterministic else 'sampled'} actions")
     for k, v in counts.most_common():
         print(f"  {k:12s} {v:6d}  {100 * v / total:5.1f} %")
     return 0

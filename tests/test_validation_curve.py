@@ -29,3 +29,21 @@ def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, mon
     assert mod.main(argv) == 0 and calls == []
     assert mod.main(["--plot", str(out / "curve.csv"), "--out", str(tmp_path / "again.png")]) == 0
     assert (tmp_path / "again.png").is_file()
+
+
+
+def test_termination_causes_counts_what_ended_the_episodes(smoke_checkpoint, tmp_path, capsys):
+    """benchmarks/termination_causes.py: the causes it counts add up to the terminations it reports."""
+    from rgmt.envs.config import ResetConfig
+    from rgmt.motion.library import MotionLibrary
+
+    mod = load_script(REPO / "benchmarks" / "termination_causes.py", "bench_termination_causes")
+    assert set(mod.NOISE_FIELDS) <= set(vars(ResetConfig()))  # --start-noise scales real fields
+    library = MotionLibrary.bundled().save(tmp_path / "bundled.pt")
+    argv = ["--checkpoint", str(smoke_checkpoint), "--motions", str(library), "--num-envs", "8", "--steps", "80",
+            "--start-noise", "0", "--deterministic"]
+    assert mod.main(argv) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    total = int(lines[0].split(": ")[1].split(" terminations")[0])
+    assert "start noise x0, mean actions" in lines[0] and total > 0
+    assert sum(int(line.split()[1]) for line in lines[1:]) == total
