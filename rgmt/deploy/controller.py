@@ -208,9 +208,8 @@ class Controller:
                 # the reference side of this step depends on no measurement: prepare it before the
                 # state arrives, so the state-to-command time is the policy's alone
                 self.source.poll()
-                t_prep = time.monotonic()
                 command = (self.source.command(k, next_tick) if sup.mode == "track" and not self.source.ended(k)
-                           and not self.source.lost(t_prep, self.safety.source_timeout_s) else None)
+                           and not self.source.lost(time.monotonic(), self.safety.source_timeout_s) else None)
                 if command is not None and self.warm_up:
                     self.tracker.warm_up()
                 st = self._read_fresh()
