@@ -12,7 +12,9 @@ and put against the samples and the training hours it took (summed from the run'
 rows already in ``OUT/curve.csv`` are kept and only new checkpoints are evaluated, so the same
 command extends the curve as the run goes on. The zero-residual policy and any ``--peer`` are
 evaluated once on the same segments (``OUT/baselines.json``) and drawn as horizontal lines.
-Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
+``OUT/protocol.json`` records what the rows were measured on (clips and their frames, segment
+length, seeds): a rerun on other motions or another protocol into the same folder is refused
+rather than mixed into one curve. Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
 """
 
 from __future__ import annotations
@@ -56,6 +58,33 @@ def write_curve(path: Path, rows: list[dict]) -> None:
 
 def _row(aggregate: dict) -> dict:
     return {k: float(aggregate[k]) for k in ("success", "survival", "mpjpe_mm", "heading_deg")}
+
+
+def protocol(library, motions: list[str], segment_s: float, seeds: int) -> dict:
+    """What a curve's rows were measured on: the clips by name and length (not the spelling of
+    ``--motions``, which may name the same files another way), the segment length and the seeds."""
+    return {"clips": {c.name: c.num_frames for c in library.clips}, "segment_s": float(segment_s), "seeds": int(seeds),
+            "motions": list(motions)}
+
+
+def check_protocol(path: Path, current: dict, has_rows: bool) -> None:
+    """Refuse to extend ``OUT`` measured on another protocol; record the protocol on first use."""
+    if not path.is_file():
+        if has_rows:  # a folder from before protocol.json: its rows are taken as measured on this one
+            print(f"{path.parent}: no protocol.json beside curve.csv; recording this run's protocol for its rows")
+        path.write_text(json.dumps(current, indent=2))
+        return
+    saved = json.loads(path.read_text())
+    differ = [k for k in ("clips", "segment_s", "seeds") if saved.get(k) != current[k]]
+    if differ:
+        detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current[k]!r}" for k in differ if k != "clips")
+        if "clips" in differ:
+            a, b = set(saved.get("clips") or {}), set(current["clips"])
+            detail = "; ".join(x for x in (f"clips only in the saved curve: {sorted(a - b)}" if a - b else "",
+                                          f"clips only now: {sorted(b - a)}" if b - a else "",
+                                          "same clips, other lengths" if a == b else "", detail) if x)
+        raise SystemExit(f"{path.parent} holds a curve measured on another protocol ({detail}); "
+                         "give another --out or remove that folder")
 
 
 def evaluate_baselines(library, cfg, env_config, transforms_config, peers: list[str]) -> dict[str, dict]:
@@ -137,6 +166,8 @@ def main(argv=None) -> int:
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), progress=False)
     curve_path = out / "curve.csv"
     rows = read_curve(curve_path)
+    out.mkdir(parents=True, exist_ok=True)
+    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds)), bool(rows))
     done = {r["iteration"] for r in rows}
     print(f"{library}; {len(todo)} checkpoints at multiples of {args.every}, {len(done)} already in {curve_path}")
     for it, path in todo:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.scripts import REPO, load_script
 from tests.test_motion_selection import _csv
 
@@ -29,6 +31,14 @@ def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, mon
     assert mod.main(argv) == 0 and calls == []
     assert mod.main(["--plot", str(out / "curve.csv"), "--out", str(tmp_path / "again.png")]) == 0
     assert (tmp_path / "again.png").is_file()
+
+    # the same folder refuses rows measured on another protocol: other seeds, other clips
+    with pytest.raises(SystemExit, match="seeds: saved 1, now 2"):
+        mod.main([*argv[:7], "2", *argv[8:]])
+    other = _csv(tmp_path / "other.csv", T=45)
+    with pytest.raises(SystemExit, match="clips only now"):
+        mod.main(["--run", str(run), "--motions", str(clip), str(other), *argv[4:]])
+    assert [r["iteration"] for r in mod.read_curve(out / "curve.csv")] == [1, 2]
 
 
 
