@@ -36,6 +36,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling recipes (export_onnx, evaluate)
 
 RELEASE_KEYS = ("config", "actor", "iteration", "world_size", "parameter_counts")
+# the source may be a run's checkpoint or the average of several (recipes/average_checkpoints.py)
 
 
 def sha256(path: Path) -> str:
@@ -61,6 +62,8 @@ def slim_checkpoint(source: Path, out: Path) -> dict:
                   "started_from": ckpt.get("pretraining"),  # run.init_from: the run it was fine-tuned from (cost included)
                   "samples": samples, "train_hours": round(hours, 3), "released": date.today().isoformat(),
                   "torch": torch.__version__}
+    if "averaged" in ckpt:  # recipes/average_checkpoints.py: the mean of these checkpoints' weights
+        provenance["averaged"] = ckpt["averaged"]
     payload = {k: ckpt[k] for k in RELEASE_KEYS if k in ckpt} | {"release": provenance}
     save_checkpoint(out, payload)
     return provenance

@@ -54,8 +54,9 @@ class Trainer:
                  overrides: dict | None = None):
         ckpt = load_checkpoint(resume) if resume else None
         if ckpt is not None and not {"critic", "optimizer", "rng"} <= set(ckpt):
-            raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released policy "
-                             "(recipes/release.py) is for evaluation, play and export, and cannot be resumed")
+            raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released or averaged "
+                             "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
+                             "and --run.init_from, and cannot be resumed")
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
             apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)

@@ -1,0 +1,109 @@
+"""Checkpoint averaging: the mean of a run's last policies, a steadier policy than any one of them.
+
+Late in a run at the ``cpu`` preset's KL target the policy moves a lot between checkpoints (clip
+fraction ~0.4): on held-out walks one checkpoint held 47 % of the segments and the one 100
+iterations before it 59 %. Averaging the weights of checkpoints along one trajectory (stochastic
+weight averaging, Izmailov et al., *Averaging Weights Leads to Wider Optima and Better
+Generalization*, UAI 2018) keeps what they share and cancels much of that jitter, without
+choosing one checkpoint on the validation set. ``docs/results/walking-corpus.md`` has the
+measurement.
+
+What is averaged: every floating-point weight of the actor and the critic. What is not: the
+observation normalisers' running statistics (``RunningNorm``'s ``mean``/``var``/``count``), which
+are a record of the data rather than learned, and are taken from the newest checkpoint, as are
+the config and the training history (so its samples and hours are the newest's). The result has
+no optimiser or RNG state: it evaluates, plays, exports, releases and fine-tunes
+(``--run.init_from``), but it cannot be resumed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import torch
+
+from rgmt.training.checkpoint import load_checkpoint, training_cost
+
+# what makes two checkpoints the same policy: the network and what it observes
+SAME_SECTIONS = ("arch", "model", "transforms")
+KEPT_FROM_NEWEST = ("config", "iteration", "history", "world_size", "parameter_counts", "pretraining")
+NORM_BUFFERS = ("mean", "var", "count")
+
+
+def running_statistics(state: dict[str, torch.Tensor]) -> set[str]:
+    """Keys of the normalisers' running statistics: a prefix holding ``mean``, ``var`` and a
+    0-dim ``count`` (``rgmt.modules.normalization.RunningNorm``'s buffers)."""
+    prefixes = {k.rsplit(".", 1)[0] for k in state if k.rsplit(".", 1)[-1] == "count" and state[k].dim() == 0}
+    return {f"{p}.{b}" for p in prefixes if all(f"{p}.{b}" in state for b in NORM_BUFFERS) for b in NORM_BUFFERS}
+
+
+def average_state(states: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """The mean of state dicts of one network; running statistics and integer tensors from the last."""
+    newest = states[-1]
+    keep = running_statistics(newest)
+    out = {}
+    for k, v in newest.items():
+        if k in keep or not v.is_floating_point():
+            out[k] = v.clone()
+        else:
+            out[k] = torch.stack([s[k].to(torch.float64) for s in states]).mean(0).to(v.dtype)
+    return out
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_compatible(paths: list[Path], ckpts: list[dict]) -> None:
+    first = ckpts[0]
+    for path, c in zip(paths[1:], ckpts[1:]):
+        for key in ("config", "actor"):
+            if key not in c:
+                raise ValueError(f"{path}: not an rgmt training checkpoint (no {key})")
+        differ = [s for s in SAME_SECTIONS if c["config"].get(s) != first["config"].get(s)]
+        if differ:
+            raise ValueError(f"{path} and {paths[0]}: other {', '.join(differ)} config; only checkpoints of one "
+                             "policy (network and observations) can be averaged")
+        for net in ("actor", "critic"):
+            a, b = first.get(net) or {}, c.get(net) or {}
+            shapes = {k: tuple(v.shape) for k, v in a.items()}, {k: tuple(v.shape) for k, v in b.items()}
+            if shapes[0] != shapes[1]:
+                bad = sorted(set(shapes[0]) ^ set(shapes[1])) or [k for k in shapes[0] if shapes[0][k] != shapes[1][k]]
+                raise ValueError(f"{path} and {paths[0]}: their {net} weights differ ({', '.join(bad[:4])})")
+
+
+def average_checkpoints(paths: list[str | Path]) -> dict:
+    """One checkpoint whose actor and critic are the mean of ``paths``' (ordered by the samples
+    they were trained with, so a fine-tuned run's checkpoints follow its start's; the newest gives
+    config, history and normaliser statistics); ``averaged`` records the sources."""
+    if len(paths) < 2:
+        raise ValueError("averaging needs at least two checkpoints")
+    paths = [Path(p) for p in paths]
+    ckpts = [load_checkpoint(p) for p in paths]
+    for p, c in zip(paths, ckpts):
+        missing = [k for k in ("config", "actor", "iteration") if k not in c]
+        if missing:
+            raise ValueError(f"{p}: not an rgmt training checkpoint (no {', '.join(missing)})")
+        if "averaged" in c or "release" in c:
+            raise ValueError(f"{p}: already an averaged or released policy; average the run's own checkpoints")
+    samples = [training_cost(c)[0] for c in ckpts]
+    order = sorted(range(len(ckpts)), key=lambda i: samples[i])
+    paths, ckpts, samples = [paths[i] for i in order], [ckpts[i] for i in order], [samples[i] for i in order]
+    if len(set(samples)) < len(samples):
+        dup = sorted({str(paths[i]) for i in range(len(paths)) if samples.count(samples[i]) > 1})
+        raise ValueError(f"checkpoints trained with the same number of samples (the same one twice?): {', '.join(dup)}")
+    its = [int(c["iteration"]) for c in ckpts]
+    _check_compatible(paths, ckpts)
+    newest = ckpts[-1]
+    out = {k: newest[k] for k in KEPT_FROM_NEWEST if k in newest}
+    out["actor"] = average_state([c["actor"] for c in ckpts])
+    if all("critic" in c for c in ckpts):
+        out["critic"] = average_state([c["critic"] for c in ckpts])
+    out["averaged"] = {"iterations": its, "checkpoints": [{"path": str(p), "iteration": i, "samples": n, "sha256": _sha256(p)}
+                                                          for p, i, n in zip(paths, its, samples)]}
+    return out

@@ -1,0 +1,87 @@
+"""Checkpoint averaging (rgmt.training.averaging, recipes/average_checkpoints.py)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from tests.scripts import RECIPES, load_script
+
+
+def test_average_state_means_weights_and_keeps_the_newest_statistics():
+    from rgmt.training.averaging import average_state
+
+    def state(w, mean, count):
+        return {"net.weight": torch.tensor([w, 2 * w]), "norm.mean": torch.tensor([mean]), "norm.var": torch.tensor([mean + 1]),
+                "norm.count": torch.tensor(count, dtype=torch.float64), "steps": torch.tensor(int(count))}
+
+    out = average_state([state(1.0, 0.0, 10.0), state(2.0, 5.0, 20.0), state(6.0, 7.0, 30.0)])
+    assert torch.allclose(out["net.weight"], torch.tensor([3.0, 6.0]))
+    assert out["net.weight"].dtype == torch.float32
+    # the normaliser's running statistics and integer tensors are the newest's, not averaged
+    assert out["norm.mean"].item() == 7.0 and out["norm.var"].item() == 8.0 and out["norm.count"].item() == 30.0
+    assert out["steps"].item() == 30
+
+
+def test_running_statistics_are_the_actors_normaliser_buffers(smoke_checkpoint):
+    from rgmt.evaluation import load_checkpoint_policy
+    from rgmt.training.averaging import running_statistics
+
+    actor = load_checkpoint_policy(smoke_checkpoint).actor
+    state = actor.state_dict()
+    found = running_statistics(state)
+    buffers = {k for k, _ in actor.named_buffers() if k in state}  # persistent ones (not e.g. a positional table)
+    assert found and found <= buffers
+    # every floating-point buffer of the actor is a running statistic; the parameters are not
+    assert {k for k in buffers if state[k].is_floating_point()} == found
+    assert not found & {k for k, _ in actor.named_parameters()}
+
+
+def test_averaged_checkpoint_loads_evaluates_and_records_its_sources(smoke_checkpoint, tmp_path):
+    from rgmt.evaluation import load_checkpoint_policy
+    from rgmt.training import Trainer
+    from rgmt.training.averaging import running_statistics
+    from rgmt.training.checkpoint import training_cost
+
+    first, second = smoke_checkpoint.with_name("iter_000001.pt"), smoke_checkpoint.with_name("iter_000002.pt")
+    out = tmp_path / "avg.pt"
+    recipe = load_script(RECIPES / "average_checkpoints.py", "recipe_average_checkpoints")
+    assert recipe.main([str(second), str(first), "--out", str(out)]) == 0  # any order
+    a, b, avg = (torch.load(p, weights_only=False) for p in (first, second, out))
+    stats = running_statistics(b["actor"])
+    for k, v in avg["actor"].items():
+        want = b["actor"][k] if k in stats or not v.is_floating_point() else (a["actor"][k] + b["actor"][k]) / 2
+        assert torch.allclose(v, want, atol=1e-7), k
+    assert any(not torch.equal(avg["actor"][k], b["actor"][k]) for k in avg["actor"] if k not in stats)
+    assert avg["iteration"] == 2 and avg["config"] == b["config"] and training_cost(avg) == training_cost(b)
+    assert avg["averaged"]["iterations"] == [1, 2]
+    assert [c["path"] for c in avg["averaged"]["checkpoints"]] == [str(first), str(second)]
+    # it loads where a checkpoint does, and a release records where its weights came from
+    policy = load_checkpoint_policy(out)
+    assert all(torch.equal(policy.actor.state_dict()[k], v) for k, v in avg["actor"].items())
+    release = load_script(RECIPES / "release.py", "recipe_release")
+    provenance = release.slim_checkpoint(out, tmp_path / "policy.pt")
+    assert provenance["averaged"]["iterations"] == [1, 2] and provenance["samples"] == training_cost(b)[0]
+    json.dumps(provenance)
+    # ...but it holds no training state to resume
+    with pytest.raises(ValueError, match="averaged.*cannot be resumed"):
+        Trainer(None, resume=out, quiet=True)
+
+
+def test_averaging_refuses_what_is_not_one_policy(smoke_checkpoint, smoke_checkpoint_orientation, tmp_path):
+    from rgmt.training.averaging import average_checkpoints
+
+    first = smoke_checkpoint.with_name("iter_000001.pt")
+    with pytest.raises(ValueError, match="at least two"):
+        average_checkpoints([first])
+    with pytest.raises(ValueError, match="same number of samples"):
+        average_checkpoints([first, first])
+    with pytest.raises(ValueError, match="other transforms config"):  # another observation layout
+        average_checkpoints([first, smoke_checkpoint_orientation])
+    wider = torch.load(smoke_checkpoint, weights_only=False)
+    wider["config"]["model"]["n_embd"] *= 2
+    torch.save(wider, tmp_path / "wider.pt")
+    with pytest.raises(ValueError, match="other model config"):
+        average_checkpoints([first, tmp_path / "wider.pt"])
