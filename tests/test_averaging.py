@@ -61,9 +61,11 @@ def test_averaged_checkpoint_loads_evaluates_and_records_its_sources(smoke_check
     # it loads where a checkpoint does, and a release records where its weights came from
     policy = load_checkpoint_policy(out)
     assert all(torch.equal(policy.actor.state_dict()[k], v) for k, v in avg["actor"].items())
+    assert policy.label.endswith("@mean(1-2)") and load_checkpoint_policy(second).label.endswith("@2")  # names in tables
     release = load_script(RECIPES / "release.py", "recipe_release")
     provenance = release.slim_checkpoint(out, tmp_path / "policy.pt")
     assert provenance["averaged"]["iterations"] == [1, 2] and provenance["samples"] == training_cost(b)[0]
+    assert load_checkpoint_policy(tmp_path / "policy.pt").label.endswith("@mean(1-2)")
     json.dumps(provenance)
     # ...but it holds no training state to resume
     with pytest.raises(ValueError, match="averaged.*cannot be resumed"):

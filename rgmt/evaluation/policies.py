@@ -37,6 +37,15 @@ class LoadedPolicy:
     config: "object"  # rgmt.training.TrainConfig
     iteration: int
     path: str
+    averaged: tuple[int, ...] = ()  # the iterations whose weights it averages (recipes/average_checkpoints.py)
+
+    @property
+    def label(self) -> str:
+        """``run@iteration``, or ``run@mean(first-last)`` for an average: the name in tables."""
+        run = Path(self.config.run.run_dir).name or self.config.run.name
+        if self.averaged:
+            return f"{run}@mean({self.averaged[0]}-{self.averaged[-1]})"
+        return f"{run}@{self.iteration}"
 
 
 def build_actor(cfg, env) -> nn.Module:
@@ -74,7 +83,8 @@ def load_checkpoint_policy(path: str | Path, device: str | torch.device = "cpu",
         env.close()
     actor.load_state_dict(ckpt["actor"])
     actor.eval()
-    return LoadedPolicy(actor, cfg, int(ckpt.get("iteration", -1)), str(path))
+    averaged = ckpt.get("averaged") or (ckpt.get("release") or {}).get("averaged") or {}
+    return LoadedPolicy(actor, cfg, int(ckpt.get("iteration", -1)), str(path), tuple(averaged.get("iterations", ())))
 
 
 class OnnxPolicy:
@@ -172,8 +182,7 @@ def resolve_policies(checkpoints=(), onnx=(), zero_policy: bool = False, device=
     for path in checkpoints:
         lp = load_checkpoint_policy(path, device=device, library=library)
         first_cfg = first_cfg or lp.config
-        run = Path(lp.config.run.run_dir).name or lp.config.run.name
-        out.append(PolicyUnderTest(unique(f"{run}@{lp.iteration}"), lp.actor, lp.config.env, lp.config.transforms))
+        out.append(PolicyUnderTest(unique(lp.label), lp.actor, lp.config.env, lp.config.transforms))
     for path in onnx:
         cfg = _configs_for_onnx(path, TrainConfig())
         out.append(PolicyUnderTest(unique(f"onnx:{Path(path).parent.name or Path(path).stem}"), OnnxPolicy(path), cfg.env, cfg.transforms))
