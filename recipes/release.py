@@ -27,7 +27,6 @@ says what differs.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from datetime import date
@@ -39,26 +38,18 @@ RELEASE_KEYS = ("config", "actor", "iteration", "world_size", "parameter_counts"
 # the source may be a run's checkpoint or the average of several (recipes/average_checkpoints.py)
 
 
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def slim_checkpoint(source: Path, out: Path) -> dict:
     """Write the release checkpoint (actor + config + provenance) and return its provenance."""
     import torch
 
-    from rgmt.training.checkpoint import load_checkpoint, save_checkpoint, training_cost
+    from rgmt.training.checkpoint import file_sha256, load_checkpoint, save_checkpoint, training_cost
 
     ckpt = load_checkpoint(source)
     missing = [k for k in ("config", "actor", "iteration") if k not in ckpt]
     if missing:
         raise ValueError(f"{source}: not an rgmt training checkpoint (no {', '.join(missing)})")
     samples, hours = training_cost(ckpt)
-    provenance = {"source_checkpoint": str(source), "source_sha256": sha256(source), "iteration": int(ckpt["iteration"]),
+    provenance = {"source_checkpoint": str(source), "source_sha256": file_sha256(source), "iteration": int(ckpt["iteration"]),
                   "started_from": ckpt.get("pretraining"),  # run.init_from: the run it was fine-tuned from (cost included)
                   "samples": samples, "train_hours": round(hours, 3), "released": date.today().isoformat(),
                   "torch": torch.__version__}

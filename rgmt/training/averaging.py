@@ -18,12 +18,11 @@ no optimiser or RNG state: it evaluates, plays, exports, releases and fine-tunes
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import torch
 
-from rgmt.training.checkpoint import load_checkpoint, training_cost
+from rgmt.training.checkpoint import file_sha256, load_checkpoint, training_cost
 
 # what makes two checkpoints the same policy: the network and what it observes
 SAME_SECTIONS = ("arch", "model", "transforms")
@@ -49,14 +48,6 @@ def average_state(states: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tens
         else:
             out[k] = torch.stack([s[k].to(torch.float64) for s in states]).mean(0).to(v.dtype)
     return out
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _check_compatible(paths: list[Path], ckpts: list[dict]) -> None:
@@ -104,6 +95,6 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
     out["actor"] = average_state([c["actor"] for c in ckpts])
     if all("critic" in c for c in ckpts):
         out["critic"] = average_state([c["critic"] for c in ckpts])
-    out["averaged"] = {"iterations": its, "checkpoints": [{"path": str(p), "iteration": i, "samples": n, "sha256": _sha256(p)}
+    out["averaged"] = {"iterations": its, "checkpoints": [{"path": str(p), "iteration": i, "samples": n, "sha256": file_sha256(p)}
                                                           for p, i, n in zip(paths, its, samples)]}
     return out

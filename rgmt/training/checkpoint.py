@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import random
 from pathlib import Path
@@ -33,6 +34,15 @@ def save_checkpoint(path: str | Path, payload: dict) -> Path:
     torch.save(payload, tmp)
     os.replace(tmp, path)
     return path
+
+
+def file_sha256(path: str | Path) -> str:
+    """The file's sha256: what a release or an average records of the checkpoints it came from."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
