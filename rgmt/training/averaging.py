@@ -52,10 +52,7 @@ def average_state(states: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tens
 
 def _check_compatible(paths: list[Path], ckpts: list[dict]) -> None:
     first = ckpts[0]
-    for path, c in zip(paths[1:], ckpts[1:]):
-        for key in ("config", "actor"):
-            if key not in c:
-                raise ValueError(f"{path}: not an rgmt training checkpoint (no {key})")
+    for path, c in zip(paths[1:], ckpts[1:]):  # each has config and actor (average_checkpoints checked)
         differ = [s for s in SAME_SECTIONS if c["config"].get(s) != first["config"].get(s)]
         if differ:
             raise ValueError(f"{path} and {paths[0]}: other {', '.join(differ)} config; only checkpoints of one "
