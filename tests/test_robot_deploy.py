@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -156,7 +157,9 @@ class LockstepLink:
             self.damping_writes += 1
             return 0
         if self.fail_at is not None and self.policy_steps == self.fail_at:
-            raise self.exc("injected")
+            err = self.exc("injected")  # an exception to raise, or a callable that does something else (None)
+            if err is not None:
+                raise err
         self.data.ctrl[self.act] = q_target
         for _ in range(self.meta.decimation):
             mujoco.mj_step(self.model, self.data)
@@ -198,6 +201,25 @@ def test_every_exit_path_ends_in_damping(bundle, exc):
         with pytest.raises(RuntimeError, match="injected"):
             ctl.run(seconds=5.0, damping_hold_s=0.02)
     assert ctl.supervisor.damping and ctl.supervisor.events[-1].reason == "exit" and link.damping_writes > 0
+
+
+def test_ctrl_c_works_when_sigint_was_inherited_ignored(bundle):
+    """A shell script that starts the controller with ``&`` hands it SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler: the controller sets its own for the run (and puts the old
+    one back), so a SIGINT still ends in damping."""
+    onnx, ref_path = bundle
+    ref = truncated(load_reference(ref_path), 30)
+    tracker = OnnxTracker(onnx)
+    link = LockstepLink(tracker, ref, fail_at=5, exc=lambda _: os.kill(os.getpid(), signal.SIGINT))
+    ctl = Controller(tracker, link, FileSource(ref, tracker.meta), SafetyConfig(ramp_s=0.0, max_tilt_deg=180))
+    prev = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        report = ctl.run(seconds=5.0, damping_hold_s=0.02)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    assert "interrupted" in report["exit_reason"] and report["track_steps"] < 10, report["exit_reason"]
+    assert ctl.supervisor.events[-1].reason == "exit" and link.damping_writes > 0
 
 
 def test_warm_up_reruns_the_network_and_changes_nothing(bundle):

@@ -190,8 +190,11 @@ class Controller:
     def run(self, seconds: float | None = None, damping_hold_s: float = 0.2) -> dict:
         sup, dt = self.supervisor, self.meta.control_dt
         main_thread = threading.current_thread() is threading.main_thread()
-        prev = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGUSR1)} if main_thread else {}
-        if main_thread:  # SIGTERM ends the run like Ctrl-C; SIGUSR1 is an operator stop
+        prev = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)} if main_thread else {}
+        if main_thread:  # SIGINT and SIGTERM end the run in damping; SIGUSR1 is an operator stop
+            # SIGINT explicitly: a process started with `&` by a script inherits it ignored, and Python
+            # then installs no KeyboardInterrupt handler of its own
+            signal.signal(signal.SIGINT, _raise_interrupt)
             signal.signal(signal.SIGTERM, _raise_interrupt)
             signal.signal(signal.SIGUSR1, lambda *_: self.stop_requested.set())
         exit_reason = "run ended"
