@@ -104,11 +104,14 @@ class MotionLibrary:
         return cls(frames, start, lengths, infos, fps.pop(), body_names)
 
     @classmethod
-    def from_paths(cls, paths, fps: float = 50.0, device="cpu", progress: bool = False, **kwargs) -> "MotionLibrary":
-        """Read, preprocess and concatenate every clip under ``paths`` (files or folders)."""
+    def from_paths(
+        cls, paths, fps: float = 50.0, device="cpu", progress: bool = False, mirror: bool = False, **kwargs
+    ) -> "MotionLibrary":
+        """Read, preprocess and concatenate every clip under ``paths`` (files or folders); ``mirror``
+        adds every clip's left-right mirror image (``<name>~mirror``)."""
         from rgmt.motion.preprocess import load_motions
 
-        return cls.from_clips(load_motions(paths, fps=fps, progress=progress), device=device, **kwargs)
+        return cls.from_clips(load_motions(paths, fps=fps, progress=progress, mirror=mirror), device=device, **kwargs)
 
     @classmethod
     def bundled(cls, fps: float = 50.0, device="cpu") -> "MotionLibrary":

@@ -170,10 +170,15 @@ def read_raw_motions(paths, source_fps: float | None = None, progress: bool = Fa
 
 
 def load_motions(
-    paths, fps: float = DEFAULT_FPS, source_fps: float | None = None, progress: bool = False
+    paths, fps: float = DEFAULT_FPS, source_fps: float | None = None, progress: bool = False, mirror: bool = False
 ) -> list[MotionClip]:
-    """Every clip in ``paths`` (files or folders, any supported format), ready for the library."""
+    """Every clip in ``paths`` (files or folders, any supported format), ready for the library;
+    ``mirror`` adds each clip's left-right mirror image after it (:mod:`rgmt.motion.mirror`)."""
     raws = read_raw_motions(paths, source_fps=source_fps, progress=progress)
+    if mirror:
+        from rgmt.motion.mirror import with_mirrors
+
+        raws = with_mirrors(raws)
     it = raws
     if progress and len(raws) > 1:
         from tqdm.auto import tqdm

@@ -30,6 +30,8 @@ class RunConfig:
     name: str = "train"
     run_dir: str = ""  # "" = runs/<name>-<timestamp>
     motions: tuple[str, ...] = ()  # files/folders/.pt library; () = the bundled clips
+    # train on every clip and its left-right mirror image too (rgmt.motion.mirror): twice the gaits
+    mirror_motions: bool = False
     device: str = "cpu"  # the learner's (policy, GAE, PPO); under torchrun "cuda" = cuda:<LOCAL_RANK>
     env_device: str = ""  # the simulator's, env's and transforms' ("" = device); cpu + device cuda = CPU sim, GPU learner
     seed: int = 0  # under torchrun each rank uses seed + rank

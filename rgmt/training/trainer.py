@@ -81,7 +81,7 @@ class Trainer:
             (self.run_dir / "config.json").write_text(json.dumps({**cfg.to_dict(), "world_size": self.dist.world_size}, indent=2))
 
         # --- data, env, model, objective
-        self.library = make_library(list(run.motions) or None, self.env_device)
+        self.library = make_library(list(run.motions) or None, self.env_device, mirror=run.mirror_motions)
         self.env = make_env(self.library, run.num_envs, cfg.env, cfg.transforms, device=str(self.env_device), seed=run.seed + self.dist.rank)
         self.actor, self.critic = make_actor_critic(
             self.env.observation_spec, self.env.action_spec,
