@@ -57,30 +57,19 @@ def make_library(motions, device, mirror: bool = False) -> MotionLibrary:
     """``None`` → bundled clips; a MotionLibrary; a saved library (.pt); or motion files/folders.
     ``mirror`` adds each clip's left-right mirror image; it needs motion files (or the bundled clips)."""
     device = check_device(device)
-    if mirror and (isinstance(motions, MotionLibrary) or (
-            isinstance(motions, (str, Path, list, tuple)) and _is_saved_library(motions))):
-        raise ValueError("mirror=True needs motion files or folders: a built MotionLibrary or saved library .pt "
-                         "holds finished clips; pass the files it was made from")
     if motions is None:
-        if mirror:
-            from rgmt.motion.bundled import bundled_motions
-            from rgmt.motion.mirror import with_mirrors
-            from rgmt.motion.preprocess import build_clip
-
-            return MotionLibrary.from_clips([build_clip(r) for r in with_mirrors(bundled_motions())], device=device)
-        return MotionLibrary.bundled(device=device)
-    if isinstance(motions, MotionLibrary):
-        return motions.to(device)
+        return MotionLibrary.bundled(device=device, mirror=mirror)
     if isinstance(motions, (list, tuple)) and len(motions) == 1:
         motions = motions[0]
-    if isinstance(motions, (str, Path)) and str(motions).endswith(".pt"):
+    built = isinstance(motions, MotionLibrary) or (isinstance(motions, (str, Path)) and str(motions).endswith(".pt"))
+    if built and mirror:
+        raise ValueError("mirror=True needs motion files or folders: a built MotionLibrary or saved library .pt "
+                         "holds finished clips; pass the files it was made from")
+    if isinstance(motions, MotionLibrary):
+        return motions.to(device)
+    if built:
         return MotionLibrary.load(motions, device=device)
     return MotionLibrary.from_paths(motions, device=device, mirror=mirror)
-
-
-def _is_saved_library(motions) -> bool:
-    items = [motions] if isinstance(motions, (str, Path)) else list(motions)
-    return any(str(m).endswith(".pt") for m in items)
 
 
 class G1TrackingEnv(EnvBase):

@@ -114,10 +114,15 @@ class MotionLibrary:
         return cls.from_clips(load_motions(paths, fps=fps, progress=progress, mirror=mirror), device=device, **kwargs)
 
     @classmethod
-    def bundled(cls, fps: float = 50.0, device="cpu") -> "MotionLibrary":
-        """The clips rgmt generates itself (no data files needed)."""
-        from rgmt.motion.bundled import bundled_library_clips
+    def bundled(cls, fps: float = 50.0, device="cpu", mirror: bool = False) -> "MotionLibrary":
+        """The clips rgmt generates itself (no data files needed); ``mirror`` as in :meth:`from_paths`."""
+        from rgmt.motion.bundled import bundled_library_clips, bundled_motions
 
+        if mirror:
+            from rgmt.motion.mirror import with_mirrors
+            from rgmt.motion.preprocess import build_clip
+
+            return cls.from_clips([build_clip(r, fps=fps) for r in with_mirrors(bundled_motions())], device=device)
         return cls.from_clips(bundled_library_clips(fps=fps), device=device)
 
     def export_reference(self, clip: int | str, path: str | Path) -> Path:
