@@ -1,13 +1,16 @@
-"""Where the evaluated policies fell: falls per minute of tracking against the reference's turning and speed.
+"""Where the evaluated policies fell: falls per minute of tracking against the reference's turning,
+speed, pelvis height (crouching) and floor clearance (a floating reference).
 
     python recipes/evaluate.py --checkpoint CKPT --peer twist2 --motions split.json:validation --seeds 2 --out EVAL
     python benchmarks/fall_context.py --metrics EVAL/metrics.json --plot EVAL/falls.png
 
 Reads the evaluation's episodes (``metrics.json``) and the motions it ran on (its recorded
 ``--motions``, or give them again), and prints, per policy and per feature (the reference's net
-turn and speed over the last second), the minutes tracked and the falls in each range of the
+turn and speed over the last second, its lowest pelvis height and floor clearance in it), the minutes tracked and the falls in each range of the
 feature (:mod:`rgmt.evaluation.falls`). Peers count too: their
-episodes are on the same segments.
+episodes are on the same segments. Then, per policy and subset, success on the segments by what
+their reference asks for (:func:`rgmt.evaluation.falls.segment_kinds`): upright walking,
+crouching or kneeling, or a start where the reference floats above the floor.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from rgmt.envs.tracking_env import make_library
-    from rgmt.evaluation.falls import FEATURES, fall_rates, plot_fall_rates, reference_feature
+    from rgmt.evaluation.falls import FEATURES, fall_rates, plot_fall_rates, reference_feature, segment_kinds, success_by_kind
 
     doc = json.loads(Path(args.metrics).read_text())
     motions = args.motions or doc.get("info", {}).get("motions")
@@ -48,11 +51,21 @@ def main(argv=None) -> int:
             raise SystemExit(f"{args.metrics}: policy {name!r} was evaluated on clips {evaluated[:4]}..., not on these motions "
                              f"({names[:4]}...); pass the evaluation's --motions")
         print(f"\n{name}: {len(r['episodes'])} episodes, {sum(not e['success'] for e in r['episodes'])} falls")
-        for feat, (_, _, unit, edges) in FEATURES.items():
-            bins = rates.setdefault(name, {})[feat] = fall_rates(r["episodes"], library, features[feat], edges)
-            print(f"  reference {feat} ({unit}, over the last {args.window:g} s)")
+        for feat, f in FEATURES.items():
+            bins = rates.setdefault(name, {})[feat] = fall_rates(r["episodes"], library, features[feat], f.edges)
+            kind = "net change" if f.change is not None else "lowest value"
+            print(f"  reference {feat} ({f.unit}, {kind} over the last {args.window:g} s)")
             for b in bins:
                 print(f"    {b.label:>10}  {b.minutes:6.1f} min tracked  {b.falls:4d} falls  {b.falls_per_minute:6.2f} per min")
+    subsets = sorted({e.get("subset", "all") for name in policies for e in doc["policies"][name]["episodes"]})
+    print("\nsuccess by what the segment asks for (upright; crouching: the pelvis below 0.6 m somewhere; "
+          "floating start: no body on the floor in its first 0.3 s)")
+    for name in policies:
+        eps = doc["policies"][name]["episodes"]
+        for subset in subsets:
+            mine = [e for e in eps if e.get("subset", "all") == subset]
+            parts = [f"{kind} {n} segments {100 * ok:5.1f} %" for kind, (n, ok) in success_by_kind(mine, segment_kinds(mine, library)).items()]
+            print(f"  {name:>28} {subset:>12}: " + "; ".join(parts))
     if args.plot:
         plot_fall_rates(rates, args.plot, title=f"Where the policies fell ({Path(args.metrics).parent})")
         print(f"wrote {args.plot}")

@@ -43,6 +43,53 @@ def test_features_are_net_changes_over_a_trailing_window_inside_each_clip(librar
         reference_feature(library, "spin")
 
 
+def test_levels_are_the_lowest_value_of_a_trailing_window_inside_each_clip(library):
+    from rgmt.evaluation.falls import _height
+
+    z = _height(library)
+    w = 25
+    feat = reference_feature(library, "pelvis_height", window_s=w / library.fps)
+    for c in range(library.num_clips):
+        s, n = int(library.clip_start[c]), int(library.clip_length[c])
+        assert feat[s] == z[s]  # nothing of the previous clip
+        for k in (3, w, n // 2, n - 1):
+            assert feat[s + k] == pytest.approx(z[s + max(0, k - w): s + k + 1].min())
+
+
+def test_floor_clearance_sees_a_floating_reference(library):
+    import copy
+
+    _, s, n = _clip(library, "stand")
+    grounded = reference_feature(library, "floor_clearance")[s:s + n]
+    assert np.abs(grounded).max() < 0.03  # standing: the soles are on the floor
+    lifted = copy.deepcopy(library)
+    lifted.frames["body_pos_w"][s:s + n, :, 2] += 0.15
+    floating = reference_feature(lifted, "floor_clearance")[s:s + n]
+    np.testing.assert_allclose(floating, grounded + 0.15, atol=1e-5)
+    some = copy.copy(library)
+    some.body_names = library.body_names[:5]
+    with pytest.raises(ValueError, match="every G1 body"):
+        reference_feature(some, "floor_clearance")
+
+
+def test_segments_are_told_apart_by_what_their_reference_asks_for(library):
+    import copy
+
+    from rgmt.evaluation.falls import segment_kinds, success_by_kind
+
+    c, s, n = _clip(library, "stand")
+    moved = copy.deepcopy(library)
+    episodes = [{"clip_index": c, "start": 0, "steps": 100, "success": True},
+                {"clip_index": c, "start": 100, "steps": 100, "success": False},
+                {"clip_index": c, "start": 100, "steps": 100, "success": True}]  # a second seed
+    assert segment_kinds(episodes, library) == ["upright"] * 3
+    moved.frames["body_pos_w"][s + 101:s + 200, :, 2] -= 0.25  # the pelvis at ~0.5 m: crouching (frame 100 ends the first)
+    assert segment_kinds(episodes, moved) == ["upright", "crouching", "crouching"]
+    moved.frames["body_pos_w"][s + 100:s + 115, :, 2] += 0.45  # above the floor for its first 0.3 s
+    assert segment_kinds(episodes, moved) == ["upright", "floating start", "floating start"]
+    assert success_by_kind(episodes, segment_kinds(episodes, moved)) == {"upright": (1, 1.0), "floating start": (1, 0.5)}
+
+
 def test_fall_rates_count_exposure_and_falls_in_their_bins(library):
     feat = reference_feature(library, "turn_rate")
     stand, s0, _ = _clip(library, "stand")
@@ -64,15 +111,17 @@ def test_fall_rates_count_exposure_and_falls_in_their_bins(library):
         fall_rates(episodes, library, feat, (1.0, 0.5))
 
 
-def test_fall_context_script_reads_an_evaluation(library, tmp_path):
+def test_fall_context_script_reads_an_evaluation(library, tmp_path, capsys):
     turn, _, n = _clip(library, "turn_in_place")
     per_clip = [{"clip": c.name} for c in library.clips]
-    episodes = [{"clip_index": turn, "start": 0, "frames": 200, "success": False}, {"clip_index": 0, "start": 0, "frames": 300, "success": True}]
+    episodes = [{"clip_index": turn, "start": 0, "steps": 300, "frames": 200, "success": False},
+                {"clip_index": 0, "start": 0, "steps": 300, "frames": 300, "success": True}]
     metrics = tmp_path / "metrics.json"
     metrics.write_text(json.dumps({"info": {"motions": ["bundled"]}, "policies": {"p": {"per_clip": per_clip, "episodes": episodes}}}))
     mod = load_script(REPO / "benchmarks" / "fall_context.py", "bench_fall_context")
     assert mod.main(["--metrics", str(metrics), "--plot", str(tmp_path / "falls.png")]) == 0
     assert (tmp_path / "falls.png").stat().st_size > 0
+    assert "upright 2 segments  50.0 %" in capsys.readouterr().out
     # evaluated on other clips: refused, not silently mismatched
     metrics.write_text(json.dumps({"info": {"motions": ["bundled"]}, "policies": {"p": {"per_clip": [{"clip": "walk"}], "episodes": episodes}}}))
     with pytest.raises(SystemExit, match="not on these motions"):
@@ -81,7 +130,7 @@ def test_fall_context_script_reads_an_evaluation(library, tmp_path):
 
 def test_plot_puts_policies_side_by_side(library, tmp_path):
     feat = reference_feature(library, "speed")
-    bins = fall_rates([{"clip_index": 0, "start": 0, "frames": 100, "success": True}], library, feat, FEATURES["speed"][3])
+    bins = fall_rates([{"clip_index": 0, "start": 0, "frames": 100, "success": True}], library, feat, FEATURES["speed"].edges)
     plot_fall_rates({"a": {"speed": bins}, "b": {"speed": bins}}, tmp_path / "p.png")
     assert (tmp_path / "p.png").is_file() and sum(b.minutes for b in bins) == pytest.approx(100 / library.fps / 60)
     other = fall_rates([{"clip_index": 0, "start": 0, "frames": 100, "success": True}], library, feat, (0.0, 1.0))

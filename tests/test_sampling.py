@@ -56,6 +56,19 @@ def test_rates_do_not_depend_on_how_often_a_bin_was_drawn():
     assert s.failure_rate[0] / s.failure_rate[5] > 150  # what the undivided EMA would have weighed
 
 
+def test_stats_tell_a_uniform_sampler_from_an_adapted_one():
+    s = AdaptiveStartSampler(library(), bin_s=1.0, uniform_ratio=0.1, alpha=0.5, kernel_size=1)
+    s.update(s.bin_clip, s.bin_first, torch.zeros(s.num_bins, dtype=torch.bool))  # every bin once, no failure
+    flat = s.stats()
+    assert flat["start/entropy"] > 0.99 and flat["start/failure_rate"] == 0 and flat["start/episodes_per_bin"] == 1
+    s.update(torch.zeros(4, dtype=torch.long), torch.full((4,), 160), torch.ones(4, dtype=torch.bool))  # bin 3 fails
+    st = s.stats()
+    assert st["start/entropy"] < 0.6
+    assert abs(st["start/hardest_tenth_share"] - (0.9 + 0.1 * 50 / 302)) < 1e-5  # one bin of 8: all failure mass
+    assert 0 < st["start/failure_rate"] < 1 / 5
+    assert UniformStartSampler(library()).stats() == {}
+
+
 def test_sampler_state_round_trip_and_legacy_states():
     s = AdaptiveStartSampler(library(), alpha=0.01)
     s.update(torch.tensor([0, 0, 1]), torch.tensor([10, 120, 30]), torch.tensor([True, False, True]))

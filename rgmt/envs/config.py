@@ -65,7 +65,10 @@ class ResetConfig:
     adaptive_sampling: bool = False
     adaptive_bin_s: float = 1.0
     adaptive_uniform_ratio: float = 0.1  # share of starts drawn uniformly over time
-    adaptive_alpha: float = 0.001  # EMA rate of the per-bin failure statistics
+    # EMA rate of the per-bin failure statistics: they remember about 1/alpha episodes per bin.
+    # BeyondMimic's 0.001 suits one clip with thousands of envs; on a corpus with few envs per
+    # bin it keeps the early policy's rates all run (see the `start/*` training logs).
+    adaptive_alpha: float = 0.001
     adaptive_kernel: int = 3  # failures also raise the preceding bins (exponential kernel)
     adaptive_kernel_decay: float = 0.8
 

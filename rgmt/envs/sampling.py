@@ -29,6 +29,9 @@ class UniformStartSampler:
     def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
         """Uniform sampling keeps no statistics."""
 
+    def stats(self) -> dict[str, float]:
+        return {}
+
     def state_dict(self) -> dict:
         return {}
 
@@ -115,6 +118,22 @@ class AdaptiveStartSampler:
         step = 1.0 - (1.0 - self.alpha) ** count
         self.failure_rate = torch.where(seen, self.failure_rate + step * (rate - self.failure_rate), self.failure_rate)
         self.observations = self.observations + count
+
+    def stats(self) -> dict[str, float]:
+        """For the training logs, whether the sampler adapts at all: the normalised entropy of the
+        start distribution relative to uniform over time (1), the estimated failure rate (time-weighted), the
+        share of starts drawn from the tenth of the bins that fail most, and the episodes recorded
+        per bin. With ``alpha`` the rates remember about 1/alpha episodes per bin, so on a large
+        corpus a small alpha keeps the rates of the early, always-failing policy for the whole run."""
+        rate, p = self.rates(), self.probabilities()
+        time_share = self.bin_len.float() / self.bin_len.sum()
+        hardest = torch.argsort(rate, descending=True)[: max(1, self.num_bins // 10)]
+        return {
+            "start/entropy": entropy_of(p) / entropy_of(time_share),
+            "start/failure_rate": float((rate * time_share).sum()),
+            "start/hardest_tenth_share": float(p[hardest].sum()),
+            "start/episodes_per_bin": float(self.observations.mean()),
+        }
 
     def state_dict(self) -> dict:
         return {"failure_rate": self.failure_rate.clone(), "observations": self.observations.clone()}

@@ -268,6 +268,7 @@ class Trainer:
                 batch = to_learner(next(collector_iter), self.placement)
                 t1 = time.perf_counter()
                 scalars.update(self.rollout_stats(batch))
+                scalars.update(self.base_env.sampler.stats())
                 scalars.update(self.update(batch))
                 t2 = time.perf_counter()
                 scalars["perf/env_steps_per_s"] = batch.numel() / (t1 - t0)
