@@ -12,6 +12,8 @@ and put against the samples and the training hours it took (summed from the run'
 rows already in ``OUT/curve.csv`` are kept and only new checkpoints are evaluated, so the same
 command extends the curve as the run goes on. The zero-residual policy and any ``--peer`` are
 evaluated once on the same segments (``OUT/baselines.json``) and drawn as horizontal lines.
+Each row also has the success on the upright and on the crouching segments apart
+(:func:`rgmt.evaluation.falls.segment_kinds`): the pelvis staying above 0.6 m or not.
 ``OUT/protocol.json`` records what the rows were measured on (clips and their frames, segment
 length, seeds): a rerun on other motions or another protocol into the same folder is refused
 rather than mixed into one curve. Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
@@ -22,11 +24,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import re
 import sys
 from pathlib import Path
 
-FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg")
+FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg",
+          "upright_success", "crouching_success")
+OPTIONAL = ("upright_success", "crouching_success")  # empty in rows written before they were measured
 _ITER = re.compile(r"^iter_(\d+)\.pt$")
 
 
@@ -44,7 +49,8 @@ def read_curve(path: Path) -> list[dict]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [{k: (int(v) if k in ("iteration", "samples") else float(v)) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: (int(v) if k in ("iteration", "samples") else float(v) if v not in ("", None) else float("nan"))
+                 for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def write_curve(path: Path, rows: list[dict]) -> None:
@@ -53,11 +59,20 @@ def write_curve(path: Path, rows: list[dict]) -> None:
         w = csv.DictWriter(f, fieldnames=FIELDS)
         w.writeheader()
         for r in sorted(rows, key=lambda r: r["iteration"]):
-            w.writerow({k: r[k] for k in FIELDS})
+            w.writerow({k: ("" if k in OPTIONAL and (k not in r or math.isnan(r[k])) else r[k]) for k in FIELDS})
 
 
 def _row(aggregate: dict) -> dict:
     return {k: float(aggregate[k]) for k in ("success", "survival", "mpjpe_mm", "heading_deg")}
+
+
+def _by_kind(result, library) -> dict:
+    """Success on the upright and the crouching segments apart (:func:`rgmt.evaluation.falls.segment_kinds`;
+    NaN where the motions have none); segments whose reference floats at the start are in neither."""
+    from rgmt.evaluation.falls import segment_kinds, success_by_kind
+
+    kinds = success_by_kind(result.episodes, segment_kinds(result.episodes, library))
+    return {f"{k}_success": kinds[k][1] if k in kinds else float("nan") for k in ("upright", "crouching")}
 
 
 def protocol(library, motions: list[str], segment_s: float, seeds: int) -> dict:
@@ -176,11 +191,13 @@ def main(argv=None) -> int:
         ckpt = load_checkpoint(path)
         samples, hours = training_cost(ckpt)
         pol = load_checkpoint_policy(path, library=library)
-        agg = evaluate(pol.actor, library, pol.config.env, pol.config.transforms, cfg).aggregate
-        rows.append({"iteration": it, "samples": samples, "train_hours": hours, **_row(agg)})
+        result = evaluate(pol.actor, library, pol.config.env, pol.config.transforms, cfg)
+        agg, kinds = result.aggregate, _by_kind(result, library)
+        rows.append({"iteration": it, "samples": samples, "train_hours": hours, **_row(agg), **kinds})
         write_curve(curve_path, rows)
         print(f"iter {it:6d}  {samples / 1e6:6.1f} M samples  {hours:5.2f} h  success {100 * agg['success']:5.1f} %  "
-              f"survival {100 * agg['survival']:5.1f} %  E_MPJPE {agg['mpjpe_mm']:6.1f} mm  E_yaw {agg['heading_deg']:5.1f} deg", flush=True)
+              f"survival {100 * agg['survival']:5.1f} %  E_MPJPE {agg['mpjpe_mm']:6.1f} mm  E_yaw {agg['heading_deg']:5.1f} deg  "
+              f"(upright {100 * kinds['upright_success']:5.1f} %, crouching {100 * kinds['crouching_success']:5.1f} %)", flush=True)
     bpath = out / "baselines.json"
     baselines = json.loads(bpath.read_text()) if bpath.is_file() else {}
     missing = [n for n in ["zero-residual", *args.peer] if n not in baselines]

@@ -22,6 +22,8 @@ def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, mon
     assert [r["samples"] for r in rows] == [32, 64]  # smoke preset: 4 envs x 8 steps per iteration
     assert 0 < rows[0]["train_hours"] < rows[1]["train_hours"]
     assert all(0.0 <= r["success"] <= 1.0 and r["mpjpe_mm"] > 0 for r in rows)
+    assert all(r["upright_success"] == r["success"] for r in rows)  # a standing clip: every segment upright
+    assert all(r["crouching_success"] != r["crouching_success"] for r in rows)  # none crouching: NaN
     assert set(json.loads((out / "baselines.json").read_text())) == {"zero-residual"}
     assert (out / "curve.png").stat().st_size > 0
 
