@@ -60,11 +60,14 @@ def main(argv=None) -> int:
     subsets = sorted({e.get("subset", "all") for name in policies for e in doc["policies"][name]["episodes"]})
     print("\nsuccess by what the segment asks for (upright; crouching: the pelvis below 0.6 m somewhere; "
           "floating start: no body on the floor in its first 0.3 s)")
+    every = [e for name in policies for e in doc["policies"][name]["episodes"]]
+    kind_of = dict(zip(((e["clip_index"], e["start"]) for e in every), segment_kinds(every, library)))  # the reference's, once
     for name in policies:
         eps = doc["policies"][name]["episodes"]
         for subset in subsets:
             mine = [e for e in eps if e.get("subset", "all") == subset]
-            parts = [f"{kind} {n} segments {100 * ok:5.1f} %" for kind, (n, ok) in success_by_kind(mine, segment_kinds(mine, library)).items()]
+            kinds = [kind_of[(e["clip_index"], e["start"])] for e in mine]
+            parts = [f"{kind} {n} segments {100 * ok:5.1f} %" for kind, (n, ok) in success_by_kind(mine, kinds).items()]
             print(f"  {name:>28} {subset:>12}: " + "; ".join(parts))
     if args.plot:
         plot_fall_rates(rates, args.plot, title=f"Where the policies fell ({Path(args.metrics).parent})")
