@@ -276,3 +276,22 @@ def test_ref_root_orientation_is_the_heading_error_of_the_start(stand_library):
     q_ref = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(4, 4)
     torch.testing.assert_close(ref_root_orientation(quat_mul(turn, q_robot), quat_mul(turn, q_ref)), ori, atol=1e-5, rtol=0)
     env.close()
+
+
+def test_failure_time_sampler_counts_a_failure_where_it_happened(stand_library):
+    """An env started at frame 0 and made to fail ~1.2 s in counts in bin 1 (its failure), not bin 0."""
+    cfg = quiet_config()
+    cfg.reset.adaptive_sampling = True
+    cfg.reset.adaptive_attribution = "failure"
+    env = G1TrackingEnv(stand_library, num_envs=3, config=cfg, seed=3)
+    env.sampler.sample = lambda n, generator=None: (torch.zeros(n, dtype=torch.long), torch.zeros(n, dtype=torch.long))
+    td = env.reset()
+    for _ in range(60):
+        td = env.step(zero_policy(td))["next"]
+    assert not td["done"].any() and env.sampler.failure_rate.sum() == 0
+    env.sim.datas[1].qpos[2] = np.nan
+    out = env.step(zero_policy(td))["next"]
+    assert out["terminated"].squeeze(-1).tolist() == [False, True, False]
+    counted = env.sampler.failure_rate.nonzero().flatten().tolist()
+    assert counted == [env.sampler.bin_of(torch.tensor(0), env.frame[1]).item()] == [1]
+    env.close()

@@ -84,3 +84,64 @@ def test_uniform_sampler_has_no_state():
     s = UniformStartSampler(library())
     s.update(torch.tensor([0]), torch.tensor([0]), torch.tensor([True]))
     assert s.state_dict() == {}
+
+
+def _episodes_that_all_fail_at(s, fail_frame: int, starts: torch.Tensor):
+    """Feed one batch of clip-a episodes started at ``starts`` through ``observe_step`` as the env
+    would, frame by frame: every episode fails when it reaches ``fail_frame``."""
+    n = starts.numel()
+    clip = torch.zeros(n, dtype=torch.long)
+    for frame in range(int(starts.min()), fail_frame + 1):
+        cur = torch.full((n,), frame)
+        alive = starts <= frame
+        failed = alive & (cur == fail_frame)
+        s.observe_step(clip, starts, clip, torch.maximum(cur, starts), failed, failed)
+
+
+def test_failure_time_attribution_finds_the_hard_bin_when_every_episode_fails():
+    """Episodes from bins 0-3 of clip a all fail at frame 160 (bin 3). Counted by start bin, every
+    start fails (rate 1) and the starts stay uniform; counted where they fail, bin 3 and (by the
+    kernel) bin 2 draw the starts."""
+    from rgmt.envs.sampling import FailureTimeSampler
+
+    starts = torch.arange(0, 160, 4)  # bins 0-3
+    by_start = AdaptiveStartSampler(library(), uniform_ratio=0.1, alpha=0.5, kernel_size=2, kernel_decay=0.5)
+    by_failure = FailureTimeSampler(library(), uniform_ratio=0.1, alpha=0.5, kernel_size=2, kernel_decay=0.5)
+    for s in (by_start, by_failure):
+        _episodes_that_all_fail_at(s, 160, starts)
+    p_start, p_fail = by_start.probabilities(), by_failure.probabilities()
+    assert torch.allclose(by_start.rates()[:4], torch.ones(4))
+    assert p_start[:4].max() / p_start[:4].min() < 1.3  # near uniform over the failing starts
+    assert p_fail.argmax().item() == 3 and p_fail[2] > p_fail[1]
+    assert torch.isclose(p_fail[0], p_fail[1])  # bins 0 and 1 only keep the uniform share
+    assert p_fail[2:4].sum() > 0.85
+    st = by_failure.stats()
+    assert st["start/entropy"] < 0.6 and st["start/failures_per_bin"] == starts.numel() / by_failure.num_bins
+
+
+def test_failure_time_counts_fade_per_step_and_round_trip():
+    from rgmt.envs.sampling import FailureTimeSampler
+
+    s = FailureTimeSampler(library(), alpha=0.1, kernel_size=1)
+    clip, frame = torch.tensor([0, 1]), torch.tensor([60, 300])  # bin 1 of a; frame past b's end clamps into its last bin
+    s.update(clip, frame, torch.tensor([True, True]))
+    assert torch.isclose(s.failure_rate[1], torch.tensor(0.1)) and torch.isclose(s.failure_rate[7], torch.tensor(0.1))
+    for _ in range(10):  # ten steps without failures
+        s.update(clip, frame, torch.tensor([False, False]))
+    assert torch.isclose(s.failure_rate[1], torch.tensor(0.1 * 0.9**10))
+    t = FailureTimeSampler(library(), alpha=0.1, kernel_size=1)
+    t.load_state_dict(s.state_dict())
+    assert torch.equal(t.probabilities(), s.probabilities())
+
+
+def test_start_sampler_choice_from_the_reset_config():
+    import pytest
+
+    from rgmt.envs.config import ResetConfig
+    from rgmt.envs.sampling import FailureTimeSampler, make_start_sampler
+
+    assert type(make_start_sampler(library(), ResetConfig())) is UniformStartSampler
+    assert type(make_start_sampler(library(), ResetConfig(adaptive_sampling=True))) is AdaptiveStartSampler
+    assert type(make_start_sampler(library(), ResetConfig(adaptive_sampling=True, adaptive_attribution="failure"))) is FailureTimeSampler
+    with pytest.raises(ValueError, match="adaptive_attribution"):
+        make_start_sampler(library(), ResetConfig(adaptive_sampling=True, adaptive_attribution="end"))

@@ -69,6 +69,10 @@ class ResetConfig:
     # BeyondMimic's 0.001 suits one clip with thousands of envs; on a corpus with few envs per
     # bin it keeps the early policy's rates all run (see the `start/*` training logs).
     adaptive_alpha: float = 0.001
+    # Where a failure counts: "start", the bin its episode started in (a rate per episode; rgmt's
+    # default, as the cpu preset was measured), or "failure", the bin it failed in (BeyondMimic;
+    # then alpha is per control step). See rgmt/envs/sampling.py.
+    adaptive_attribution: str = "start"
     adaptive_kernel: int = 3  # failures also raise the preceding bins (exponential kernel)
     adaptive_kernel_decay: float = 0.8
 

@@ -1,10 +1,22 @@
 """Where episodes start in the motion library: uniform over time, or adaptive to failures.
 
-The adaptive sampler follows BeyondMimic's idea: cut every clip into bins of ``bin_s`` seconds,
-keep an exponential moving average of how often episodes that started in each bin failed, spread
-each failure back over a few preceding bins (starting a little earlier gives the policy a run-up
-to the hard part) and draw start bins in proportion, mixed with a uniform share so nothing is
-forgotten. Everything is batched tensor code on the library's device.
+Both adaptive samplers follow BeyondMimic's idea: cut every clip into bins of ``bin_s`` seconds,
+keep exponential moving averages of failures per bin, spread each failure back over a few
+preceding bins (starting a little earlier gives the policy a run-up to the hard part) and draw
+start bins in proportion, mixed with a uniform share so nothing is forgotten. They differ in
+where a failure is counted:
+
+* ``AdaptiveStartSampler`` (``env.reset.adaptive_attribution start``, rgmt's default, the one the
+  ``cpu`` preset was measured with): in the bin the failed episode *started* in, as a rate per
+  episode. While nearly every episode fails somewhere within its 10 s, every bin's rate is
+  near 1 and the starts stay uniform (the ``start/*`` training logs show it).
+* ``FailureTimeSampler`` (``failure``): in the bin where the episode *failed*, as BeyondMimic
+  does (mjlab ``tasks/tracking/mdp/commands.py``, ``_adaptive_sampling``: the bin of the
+  current time step at termination; an EMA of the counts with ``adaptive_alpha`` per control
+  step). The parts of clips where the policy falls draw the starts, whatever the overall
+  failure rate.
+
+Everything is batched tensor code on the library's device.
 """
 
 from __future__ import annotations
@@ -28,6 +40,10 @@ class UniformStartSampler:
 
     def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
         """Uniform sampling keeps no statistics."""
+
+    def observe_step(self, start_clip: Tensor, start_frame: Tensor, clip: Tensor, frame: Tensor,
+                     done: Tensor, terminated: Tensor) -> None:
+        """Uniform sampling keeps no statistics (and reads nothing back from the device)."""
 
     def stats(self) -> dict[str, float]:
         return {}
@@ -105,6 +121,12 @@ class AdaptiveStartSampler:
         frame = self.bin_first[b] + (u * self.bin_len[b]).long().clamp_max(self.bin_len[b] - 1)
         return self.bin_clip[b], frame
 
+    def observe_step(self, start_clip: Tensor, start_frame: Tensor, clip: Tensor, frame: Tensor,
+                     done: Tensor, terminated: Tensor) -> None:
+        """The env's call after every step (all envs): the episodes that ended, by their starts."""
+        if done.any():
+            self.update(start_clip[done], start_frame[done], terminated[done])
+
     def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
         """Record finished episodes: their start (clip, frame) and whether they failed."""
         if clip.numel() == 0:
@@ -144,6 +166,61 @@ class AdaptiveStartSampler:
         self.debiased = "observations" in state
         if self.debiased:
             self.observations = state["observations"].to(self.failure_rate.device)
+
+
+class FailureTimeSampler(AdaptiveStartSampler):
+    """Start bins drawn by where episodes fail (BeyondMimic's attribution; see module docstring).
+
+    ``failure_rate`` holds, per bin, an EMA over control steps of the failures counted there (the
+    expected failures per step, up to the EMA's start-up factor, which is the same for every bin
+    and cancels in the probabilities). ``alpha`` is per step of the whole batch, so the counts
+    remember about ``1/alpha`` steps of ``num_envs`` episodes each: BeyondMimic's 0.001 with 4,096
+    envs remembers about 16 times the failures it does with 256.
+    """
+
+    def rates(self) -> Tensor:
+        return self.failure_rate
+
+    def observe_step(self, start_clip: Tensor, start_frame: Tensor, clip: Tensor, frame: Tensor,
+                     done: Tensor, terminated: Tensor) -> None:
+        """Count the envs that failed this step in the bin of the frame they failed at (no host sync)."""
+        self.update(clip, frame, terminated)
+
+    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
+        """One control step: ``failed[i]`` whether env ``i`` failed at ``(clip[i], frame[i])``."""
+        b = self.bin_of(clip, frame.clamp_max(self.library.clip_length[clip] - 1))
+        fails = torch.zeros_like(self.failure_rate).index_add_(0, b, failed.float())
+        self.failure_rate.mul_(1.0 - self.alpha).add_(fails, alpha=self.alpha)
+        self.observations = self.observations + fails
+
+    def stats(self) -> dict[str, float]:
+        """Entropy and hardest-tenth share as for the start sampler; ``start/failures_per_step`` is
+        the EMA of failures per control step over the batch (no per-episode rate exists here), and
+        ``start/failures_per_bin`` the failures counted per bin since the run began."""
+        rate, p = self.rates(), self.probabilities()
+        time_share = self.bin_len.float() / self.bin_len.sum()
+        hardest = torch.argsort(rate, descending=True)[: max(1, self.num_bins // 10)]
+        return {
+            "start/entropy": entropy_of(p) / entropy_of(time_share),
+            "start/hardest_tenth_share": float(p[hardest].sum()),
+            "start/failures_per_step": float(rate.sum()),
+            "start/failures_per_bin": float(self.observations.mean()),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.failure_rate = state["failure_rate"].to(self.failure_rate.device)
+        self.observations = state["observations"].to(self.failure_rate.device)
+
+
+def make_start_sampler(library: MotionLibrary, reset) -> UniformStartSampler | AdaptiveStartSampler:
+    """The sampler ``ResetConfig`` asks for (``adaptive_sampling``, ``adaptive_attribution``)."""
+    if not reset.adaptive_sampling:
+        return UniformStartSampler(library)
+    kinds = {"start": AdaptiveStartSampler, "failure": FailureTimeSampler}
+    if reset.adaptive_attribution not in kinds:
+        raise ValueError(f"env.reset.adaptive_attribution must be one of {sorted(kinds)}, not {reset.adaptive_attribution!r}")
+    return kinds[reset.adaptive_attribution](library, reset.adaptive_bin_s, reset.adaptive_uniform_ratio, reset.adaptive_alpha,
+                                             reset.adaptive_kernel, reset.adaptive_kernel_decay)
 
 
 def entropy_of(probs: Tensor) -> float:

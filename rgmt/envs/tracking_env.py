@@ -34,7 +34,7 @@ from rgmt.envs import rewards as rew
 from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import DomainRandomizer
-from rgmt.envs.sampling import AdaptiveStartSampler, UniformStartSampler
+from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.math.quaternion import quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
 from rgmt.motion.library import MotionLibrary
@@ -146,11 +146,7 @@ class G1TrackingEnv(EnvBase):
         self.assist_magnitude = z(n)
         self.assist_scale = 1.0  # set by the curriculum (trainer) from training progress
         self.recovery_scale = 1.0  # factor on the fall-recovery probability (curriculum)
-        self.sampler = (
-            AdaptiveStartSampler(lib, cfg.reset.adaptive_bin_s, cfg.reset.adaptive_uniform_ratio, cfg.reset.adaptive_alpha,
-                                 cfg.reset.adaptive_kernel, cfg.reset.adaptive_kernel_decay)
-            if cfg.reset.adaptive_sampling else UniformStartSampler(lib)
-        )
+        self.sampler = make_start_sampler(lib, cfg.reset)
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -358,9 +354,7 @@ class G1TrackingEnv(EnvBase):
         reward = torch.where(unstable, torch.zeros_like(reward), reward)
 
         done = terminated | truncated
-        # (uniform starts keep no statistics: skip the host read of done.any())
-        if isinstance(self.sampler, AdaptiveStartSampler) and done.any():
-            self.sampler.update(self.start_clip[done], self.start_frame[done], terminated[done])
+        self.sampler.observe_step(self.start_clip, self.start_frame, self.clip, self.frame, done, terminated)
         self.last_action = action
         info = {k: v for k, v in terms.items()}
         info["assist_force"] = self.assist_magnitude * self.assist_scale * self.recovering
