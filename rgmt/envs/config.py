@@ -65,9 +65,10 @@ class ResetConfig:
     adaptive_sampling: bool = False
     adaptive_bin_s: float = 1.0
     adaptive_uniform_ratio: float = 0.1  # share of starts drawn uniformly over time
-    # EMA rate of the per-bin failure statistics: they remember about 1/alpha episodes per bin.
-    # BeyondMimic's 0.001 suits one clip with thousands of envs; on a corpus with few envs per
-    # bin it keeps the early policy's rates all run (see the `start/*` training logs).
+    # EMA rate of the per-bin failure statistics. Attribution "start": they remember about
+    # 1/alpha episodes per bin, so on a corpus with few envs per bin 0.001 keeps the early
+    # policy's rates all run (see the `start/*` training logs). "failure": 1/alpha control steps
+    # of the whole batch (BeyondMimic's 0.001 with 4,096 envs).
     adaptive_alpha: float = 0.001
     # Where a failure counts: "start", the bin its episode started in (a rate per episode; rgmt's
     # default, as the cpu preset was measured), or "failure", the bin it failed in (BeyondMimic;
