@@ -138,10 +138,34 @@ def test_start_sampler_choice_from_the_reset_config():
     import pytest
 
     from rgmt.envs.config import ResetConfig
-    from rgmt.envs.sampling import FailureTimeSampler, make_start_sampler
+    from rgmt.envs.sampling import FailureHazardSampler, FailureTimeSampler, make_start_sampler
 
     assert type(make_start_sampler(library(), ResetConfig())) is UniformStartSampler
     assert type(make_start_sampler(library(), ResetConfig(adaptive_sampling=True))) is AdaptiveStartSampler
     assert type(make_start_sampler(library(), ResetConfig(adaptive_sampling=True, adaptive_attribution="failure"))) is FailureTimeSampler
+    assert type(make_start_sampler(library(), ResetConfig(adaptive_sampling=True, adaptive_attribution="hazard"))) is FailureHazardSampler
     with pytest.raises(ValueError, match="adaptive_attribution"):
         make_start_sampler(library(), ResetConfig(adaptive_sampling=True, adaptive_attribution="end"))
+
+
+def test_hazard_does_not_grow_with_how_often_a_bin_is_visited():
+    """Bins 0 and 5 both fail once per 100 steps spent there; bin 0 is visited 9 times as often.
+    Failure counts weigh bin 0 nine times more (the rich-get-richer loop); hazards weigh them alike."""
+    from rgmt.envs.sampling import FailureHazardSampler, FailureTimeSampler
+
+    kw = dict(uniform_ratio=0.0, alpha=1e-3, kernel_size=1)
+    counts, hazard = FailureTimeSampler(library(), **kw), FailureHazardSampler(library(), **kw)
+    clip = torch.tensor([0] * 9 + [1])
+    frame = torch.tensor([10] * 9 + [10])  # nine envs in bin 0, one in bin 5 (clip b)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(3000):
+        failed = torch.rand(10, generator=g) < 0.01
+        for s in (counts, hazard):
+            s.update(clip, frame, failed)
+    pc, ph = counts.probabilities(), hazard.probabilities()
+    assert pc[0] / pc[5] > 5
+    assert 0.6 < ph[0] / ph[5] < 1.6
+    assert torch.allclose(hazard.rates()[[1, 2, 3, 4, 6, 7]], hazard.rates()[[0, 5]].mean().expand(6))  # unvisited: the mean
+    t = FailureHazardSampler(library(), **kw)
+    t.load_state_dict(hazard.state_dict())
+    assert torch.equal(t.probabilities(), ph)

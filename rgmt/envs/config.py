@@ -71,8 +71,9 @@ class ResetConfig:
     # of the whole batch (BeyondMimic's 0.001 with 4,096 envs).
     adaptive_alpha: float = 0.001
     # Where a failure counts: "start", the bin its episode started in (a rate per episode; rgmt's
-    # default, as the cpu preset was measured), or "failure", the bin it failed in (BeyondMimic;
-    # then alpha is per control step). See rgmt/envs/sampling.py.
+    # default, as the cpu preset was measured); "failure", the bin it failed in (BeyondMimic;
+    # then alpha is per control step); "hazard", failures there per step spent there (rgmt's
+    # variant, free of the counts' rich-get-richer loop). See rgmt/envs/sampling.py.
     adaptive_attribution: str = "start"
     adaptive_kernel: int = 3  # failures also raise the preceding bins (exponential kernel)
     adaptive_kernel_decay: float = 0.8

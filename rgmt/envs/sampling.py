@@ -15,6 +15,9 @@ where a failure is counted:
   current time step at termination; an EMA of the counts with ``adaptive_alpha`` per control
   step). The parts of clips where the policy falls draw the starts, whatever the overall
   failure rate.
+* ``FailureHazardSampler`` (``hazard``, rgmt's variant): failures where they happen, divided by
+  the time envs spent in the bin, so that drawing a bin more often does not by itself make it
+  count more failures.
 
 Everything is batched tensor code on the library's device.
 """
@@ -203,7 +206,7 @@ class FailureTimeSampler(AdaptiveStartSampler):
         return {
             "start/entropy": entropy_of(p) / entropy_of(time_share),
             "start/hardest_tenth_share": float(p[hardest].sum()),
-            "start/failures_per_step": float(rate.sum()),
+            "start/failures_per_step": float(self.failure_rate.sum()),
             "start/failures_per_bin": float(self.observations.mean()),
         }
 
@@ -212,11 +215,49 @@ class FailureTimeSampler(AdaptiveStartSampler):
         self.observations = state["observations"].to(self.failure_rate.device)
 
 
+class FailureHazardSampler(FailureTimeSampler):
+    """Start bins drawn by the failure *hazard* of each bin: failures counted where they happen
+    (as ``FailureTimeSampler``), divided by the control steps envs spent in that bin.
+
+    Counts alone grow with how often a bin is reached, and a bin is reached more often when starts
+    are drawn in or just before it. Episodes that fail in their first second (start noise; most
+    episodes early in a corpus run) then raise their own start bin, which draws more starts: a
+    rich-get-richer loop that can single out a clip over its own mirror image. The hazard is the
+    failure rate per step spent there, so a bin drawn twice as often counts twice the failures over
+    twice the time. Bins no env has visited yet get the mean hazard. Not BeyondMimic's; rgmt's
+    variant (``env.reset.adaptive_attribution hazard``).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.time_spent = torch.zeros_like(self.failure_rate)  # EMA of env-steps per bin, per step
+
+    def rates(self) -> Tensor:
+        seen = self.time_spent > 0
+        est = torch.where(seen, self.failure_rate / self.time_spent.clamp_min(1e-12), torch.zeros_like(self.failure_rate))
+        fill = est.sum() / seen.sum().clamp_min(1)
+        return torch.where(seen, est, fill)
+
+    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
+        """One control step of every env: where it is (``clip``, ``frame``) and whether it failed there."""
+        b = self.bin_of(clip, frame.clamp_max(self.library.clip_length[clip] - 1))
+        visits = torch.zeros_like(self.time_spent).index_add_(0, b, torch.ones_like(failed, dtype=self.time_spent.dtype))
+        self.time_spent.mul_(1.0 - self.alpha).add_(visits, alpha=self.alpha)
+        super().update(clip, frame, failed)
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "time_spent": self.time_spent.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.time_spent = state["time_spent"].to(self.failure_rate.device)
+
+
 def make_start_sampler(library: MotionLibrary, reset) -> UniformStartSampler | AdaptiveStartSampler:
     """The sampler ``ResetConfig`` asks for (``adaptive_sampling``, ``adaptive_attribution``)."""
     if not reset.adaptive_sampling:
         return UniformStartSampler(library)
-    kinds = {"start": AdaptiveStartSampler, "failure": FailureTimeSampler}
+    kinds = {"start": AdaptiveStartSampler, "failure": FailureTimeSampler, "hazard": FailureHazardSampler}
     if reset.adaptive_attribution not in kinds:
         raise ValueError(f"env.reset.adaptive_attribution must be one of {sorted(kinds)}, not {reset.adaptive_attribution!r}")
     return kinds[reset.adaptive_attribution](library, reset.adaptive_bin_s, reset.adaptive_uniform_ratio, reset.adaptive_alpha,
