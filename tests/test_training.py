@@ -109,6 +109,31 @@ def test_init_from_starts_from_another_runs_weights_and_counts_its_cost(tmp_path
         Trainer(other, quiet=True)
 
 
+def test_init_optimizer_carries_adam_moments_and_lr_or_says_why_not(tmp_path):
+    from rgmt.training.checkpoint import load_checkpoint
+
+    args = ["--run.iterations", "2", "--run.evaluate", "false"]
+    cfg, _ = parse_config(smoke_args(tmp_path / "a", *args), recipe_defaults("train_full"))
+    Trainer(cfg, quiet=True).train()
+    src_path = tmp_path / "a" / "checkpoints" / "last.pt"
+    src = load_checkpoint(src_path)
+    cfg, _ = parse_config(smoke_args(tmp_path / "b", *args, "--run.init_from", str(src_path), "--run.init_optimizer", "true",
+                                     "--ppo.lr", "0.5"), recipe_defaults("train_full"))
+    tuned = Trainer(cfg, quiet=True)
+    mine, theirs = tuned.optimizer.state_dict()["state"], src["optimizer"]["state"]
+    assert mine.keys() == theirs.keys() and len(mine) > 0
+    for i in mine:
+        assert torch.equal(mine[i]["exp_avg_sq"], theirs[i]["exp_avg_sq"]) and int(mine[i]["step"]) == int(theirs[i]["step"]) > 0
+    assert tuned.lr_schedule.lr == src["lr_schedule"]["lr"] != 0.5  # the source's adapted lr, not the flag's start value
+    assert all(g["lr"] == tuned.lr_schedule.lr for g in tuned.optimizer.param_groups)
+    weights_only = {k: v for k, v in src.items() if k not in ("optimizer", "lr_schedule")}
+    torch.save(weights_only, tmp_path / "weights.pt")
+    cfg, _ = parse_config(smoke_args(tmp_path / "c", *args, "--run.init_from", str(tmp_path / "weights.pt"), "--run.init_optimizer", "true"),
+                          recipe_defaults("train_full"))
+    with pytest.raises(ValueError, match="holds no optimiser state"):
+        Trainer(cfg, quiet=True)
+
+
 def test_kl_target_anneals_only_when_asked_and_moves_the_thresholds():
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
     fixed = AdaptiveKLSchedule(opt, PPOConfig(target_kl=0.05))

@@ -52,6 +52,10 @@ class RunConfig:
     # weights (a run's or a release's, same arch and model config); optimiser, lr, start sampler,
     # curriculum and iteration start fresh, and its samples and hours count in this run's cost
     init_from: str = ""
+    # with init_from: also take the checkpoint's Adam moments and adaptive learning rate, for a new
+    # stage of the same run with changed settings. A fresh Adam's first update moves every weight
+    # by about lr (measured from a LAFAN1 walking checkpoint: KL 0.73 against a target of 0.045)
+    init_optimizer: bool = False
 
 
 @dataclass

@@ -90,12 +90,16 @@ class Trainer:
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.pretraining = ckpt.get("pretraining") if ckpt is not None else None
+        src = None
         if run.init_from and ckpt is None:
-            self.pretraining = self._init_weights(run.init_from)
+            src = load_checkpoint(run.init_from)
+            self.pretraining = self._init_weights(run.init_from, src)
         self.loss, self.gae = make_ppo_loss(self.actor, self.critic, cfg.ppo)
         self.params = list(self.loss.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.ppo.lr)
         self.lr_schedule = AdaptiveKLSchedule(self.optimizer, cfg.ppo)
+        if src is not None and run.init_optimizer:
+            self._init_optimizer(run.init_from, src)
         self.curriculum = FallRecoveryCurriculum(cfg.curriculum)
         self.frames_per_batch = run.num_envs * cfg.ppo.steps_per_env
         devices = (dict(env_device=self.env_device, storing_device=self.env_device) if self.placement.split
@@ -124,9 +128,8 @@ class Trainer:
         """This rank's RNG and sampler state in a checkpoint (rank 0's at the top level)."""
         return ckpt["ranks"][self.dist.rank] if "ranks" in ckpt else ckpt
 
-    def _init_weights(self, path: str) -> dict:
+    def _init_weights(self, path: str, src: dict) -> dict:
         """Fine-tuning (``run.init_from``): the actor's and critic's weights from another checkpoint."""
-        src = load_checkpoint(path)
         if "actor" not in src or "config" not in src:
             raise ValueError(f"--run.init_from {path}: not an rgmt checkpoint (it has no actor or config)")
         mine, theirs = self.cfg.to_dict(), src["config"]
@@ -141,6 +144,17 @@ class Trainer:
         except RuntimeError as err:  # e.g. another observation layout (transforms.ref_root_orientation)
             raise ValueError(f"--run.init_from {path}: its weights do not fit this run's network ({err})") from None
         return pretraining_record(path, src)
+
+    def _init_optimizer(self, path: str, src: dict) -> None:
+        """``run.init_optimizer``: the optimiser's moments and the adaptive lr of ``path`` (a training checkpoint)."""
+        if "optimizer" not in src or "lr_schedule" not in src:
+            raise ValueError(f"--run.init_optimizer: {path} holds no optimiser state (an averaged checkpoint or a "
+                             "release keeps only weights); leave --run.init_optimizer false")
+        try:
+            self.optimizer.load_state_dict(src["optimizer"])
+        except ValueError as err:
+            raise ValueError(f"--run.init_optimizer: the optimiser state of {path} does not fit this run's ({err})") from None
+        self.lr_schedule.load_state_dict(src["lr_schedule"])
 
     def _restart_episodes(self, iteration: int) -> None:
         seed = (self.cfg.run.seed + self.dist.rank) * 1_000_003 + iteration
