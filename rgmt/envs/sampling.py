@@ -1,6 +1,6 @@
 """Where episodes start in the motion library: uniform over time, or adaptive to failures.
 
-Both adaptive samplers follow BeyondMimic's idea: cut every clip into bins of ``bin_s`` seconds,
+The adaptive samplers follow BeyondMimic's idea: cut every clip into bins of ``bin_s`` seconds,
 keep exponential moving averages of failures per bin, spread each failure back over a few
 preceding bins (starting a little earlier gives the policy a run-up to the hard part) and draw
 start bins in proportion, mixed with a uniform share so nothing is forgotten. They differ in
