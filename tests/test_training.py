@@ -76,14 +76,21 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 
 
-def test_init_from_starts_from_another_runs_weights_and_counts_its_cost(tmp_path):
-    from rgmt.training.checkpoint import load_checkpoint, training_cost
+def _source_run(tmp_path):
+    """A 2-iteration smoke run to start others from: (the args it used, its last checkpoint's path, the checkpoint)."""
+    from rgmt.training.checkpoint import load_checkpoint
 
     args = ["--run.iterations", "2", "--run.evaluate", "false"]
     cfg, _ = parse_config(smoke_args(tmp_path / "a", *args), recipe_defaults("train_full"))
     Trainer(cfg, quiet=True).train()
     src_path = tmp_path / "a" / "checkpoints" / "last.pt"
-    src = load_checkpoint(src_path)
+    return args, src_path, load_checkpoint(src_path)
+
+
+def test_init_from_starts_from_another_runs_weights_and_counts_its_cost(tmp_path):
+    from rgmt.training.checkpoint import load_checkpoint, training_cost
+
+    args, src_path, src = _source_run(tmp_path)
     cfg, _ = parse_config(smoke_args(tmp_path / "b", *args, "--run.init_from", str(src_path), "--run.iterations", "1"),
                           recipe_defaults("train_full"))
     tuned = Trainer(cfg, quiet=True)
@@ -110,13 +117,7 @@ def test_init_from_starts_from_another_runs_weights_and_counts_its_cost(tmp_path
 
 
 def test_init_optimizer_carries_adam_moments_and_lr_or_says_why_not(tmp_path):
-    from rgmt.training.checkpoint import load_checkpoint
-
-    args = ["--run.iterations", "2", "--run.evaluate", "false"]
-    cfg, _ = parse_config(smoke_args(tmp_path / "a", *args), recipe_defaults("train_full"))
-    Trainer(cfg, quiet=True).train()
-    src_path = tmp_path / "a" / "checkpoints" / "last.pt"
-    src = load_checkpoint(src_path)
+    args, src_path, src = _source_run(tmp_path)
     cfg, _ = parse_config(smoke_args(tmp_path / "b", *args, "--run.init_from", str(src_path), "--run.init_optimizer", "true",
                                      "--ppo.lr", "0.5"), recipe_defaults("train_full"))
     tuned = Trainer(cfg, quiet=True)

@@ -150,15 +150,17 @@ class AdaptiveStartSampler:
         share of starts drawn from the tenth of the bins that fail most, and the episodes recorded
         per bin. With ``alpha`` the rates remember about 1/alpha episodes per bin, so on a large
         corpus a small alpha keeps the rates of the early, always-failing policy for the whole run."""
+        time_share = self.bin_len.float() / self.bin_len.sum()
+        return {**self._concentration(),
+                "start/failure_rate": float((self.rates() * time_share).sum()),
+                "start/episodes_per_bin": float(self.observations.mean())}
+
+    def _concentration(self) -> dict[str, float]:
+        """How far the start distribution is from uniform over time (every adaptive sampler logs these)."""
         rate, p = self.rates(), self.probabilities()
         time_share = self.bin_len.float() / self.bin_len.sum()
         hardest = torch.argsort(rate, descending=True)[: max(1, self.num_bins // 10)]
-        return {
-            "start/entropy": entropy_of(p) / entropy_of(time_share),
-            "start/failure_rate": float((rate * time_share).sum()),
-            "start/hardest_tenth_share": float(p[hardest].sum()),
-            "start/episodes_per_bin": float(self.observations.mean()),
-        }
+        return {"start/entropy": entropy_of(p) / entropy_of(time_share), "start/hardest_tenth_share": float(p[hardest].sum())}
 
     def state_dict(self) -> dict:
         return {"failure_rate": self.failure_rate.clone(), "observations": self.observations.clone()}
@@ -191,7 +193,9 @@ class FailureTimeSampler(AdaptiveStartSampler):
 
     def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
         """One control step: ``failed[i]`` whether env ``i`` failed at ``(clip[i], frame[i])``."""
-        b = self.bin_of(clip, frame.clamp_max(self.library.clip_length[clip] - 1))
+        self._record(self.bin_of(clip, frame.clamp_max(self.library.clip_length[clip] - 1)), failed)
+
+    def _record(self, b: Tensor, failed: Tensor) -> None:
         fails = torch.zeros_like(self.failure_rate).index_add_(0, b, failed.float())
         self.failure_rate.mul_(1.0 - self.alpha).add_(fails, alpha=self.alpha)
         self.observations = self.observations + fails
@@ -200,19 +204,9 @@ class FailureTimeSampler(AdaptiveStartSampler):
         """Entropy and hardest-tenth share as for the start sampler; ``start/failures_per_step`` is
         the EMA of failures per control step over the batch (no per-episode rate exists here), and
         ``start/failures_per_bin`` the failures counted per bin since the run began."""
-        rate, p = self.rates(), self.probabilities()
-        time_share = self.bin_len.float() / self.bin_len.sum()
-        hardest = torch.argsort(rate, descending=True)[: max(1, self.num_bins // 10)]
-        return {
-            "start/entropy": entropy_of(p) / entropy_of(time_share),
-            "start/hardest_tenth_share": float(p[hardest].sum()),
-            "start/failures_per_step": float(self.failure_rate.sum()),
-            "start/failures_per_bin": float(self.observations.mean()),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        self.failure_rate = state["failure_rate"].to(self.failure_rate.device)
-        self.observations = state["observations"].to(self.failure_rate.device)
+        return {**self._concentration(),
+                "start/failures_per_step": float(self.failure_rate.sum()),
+                "start/failures_per_bin": float(self.observations.mean())}
 
 
 class FailureHazardSampler(FailureTimeSampler):
@@ -238,12 +232,11 @@ class FailureHazardSampler(FailureTimeSampler):
         fill = est.sum() / seen.sum().clamp_min(1)
         return torch.where(seen, est, fill)
 
-    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
-        """One control step of every env: where it is (``clip``, ``frame``) and whether it failed there."""
-        b = self.bin_of(clip, frame.clamp_max(self.library.clip_length[clip] - 1))
+    def _record(self, b: Tensor, failed: Tensor) -> None:
+        """Every env of the step counts a step spent in its bin ``b``; the failed ones also fail there."""
         visits = torch.zeros_like(self.time_spent).index_add_(0, b, torch.ones_like(failed, dtype=self.time_spent.dtype))
         self.time_spent.mul_(1.0 - self.alpha).add_(visits, alpha=self.alpha)
-        super().update(clip, frame, failed)
+        super()._record(b, failed)
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "time_spent": self.time_spent.clone()}
