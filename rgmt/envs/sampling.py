@@ -81,6 +81,7 @@ class AdaptiveStartSampler:
         self.bin_clip = torch.repeat_interleave(torch.arange(library.num_clips, device=dev), bins_per_clip)
         self.bin_first = (torch.arange(self.num_bins, device=dev) - self.bin_offset[self.bin_clip]) * self.bin_frames
         self.bin_len = torch.minimum(library.clip_length[self.bin_clip] - self.bin_first, torch.tensor(self.bin_frames, device=dev))
+        self.time_share = self.bin_len.float() / self.bin_len.sum()  # each bin's share of the library's frames
         self.failure_rate = torch.zeros(self.num_bins, device=dev)
         # episodes seen per bin: the EMA starts at 0, so a bin seen n times holds only
         # 1 - (1 - alpha)^n of its rate. Without dividing that out, a corpus of ~1,900 one-second
@@ -113,10 +114,9 @@ class AdaptiveStartSampler:
             dst = src - k
             same_clip = self.bin_clip[src] == self.bin_clip[dst]
             smoothed.index_add_(0, dst[same_clip], w * rate[src[same_clip]])
-        time_share = self.bin_len.float() / self.bin_len.sum()
         total = smoothed.sum()
-        fail_share = smoothed / total if total > 0 else time_share
-        return self.uniform_ratio * time_share + (1.0 - self.uniform_ratio) * fail_share
+        fail_share = smoothed / total if total > 0 else self.time_share
+        return self.uniform_ratio * self.time_share + (1.0 - self.uniform_ratio) * fail_share
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
         b = torch.multinomial(self.probabilities(), n, replacement=True, generator=generator)
@@ -150,17 +150,15 @@ class AdaptiveStartSampler:
         share of starts drawn from the tenth of the bins that fail most, and the episodes recorded
         per bin. With ``alpha`` the rates remember about 1/alpha episodes per bin, so on a large
         corpus a small alpha keeps the rates of the early, always-failing policy for the whole run."""
-        time_share = self.bin_len.float() / self.bin_len.sum()
         return {**self._concentration(),
-                "start/failure_rate": float((self.rates() * time_share).sum()),
+                "start/failure_rate": float((self.rates() * self.time_share).sum()),
                 "start/episodes_per_bin": float(self.observations.mean())}
 
     def _concentration(self) -> dict[str, float]:
         """How far the start distribution is from uniform over time (every adaptive sampler logs these)."""
         rate, p = self.rates(), self.probabilities()
-        time_share = self.bin_len.float() / self.bin_len.sum()
         hardest = torch.argsort(rate, descending=True)[: max(1, self.num_bins // 10)]
-        return {"start/entropy": entropy_of(p) / entropy_of(time_share), "start/hardest_tenth_share": float(p[hardest].sum())}
+        return {"start/entropy": entropy_of(p) / entropy_of(self.time_share), "start/hardest_tenth_share": float(p[hardest].sum())}
 
     def state_dict(self) -> dict:
         return {"failure_rate": self.failure_rate.clone(), "observations": self.observations.clone()}
