@@ -135,6 +135,34 @@ def test_init_optimizer_carries_adam_moments_and_lr_or_says_why_not(tmp_path):
         Trainer(cfg, quiet=True)
 
 
+def test_critic_warmup_holds_the_actor_then_lets_it_learn(tmp_path):
+    """An actor-only checkpoint (as a release keeps) with a fresh critic: the first iterations fit
+    the critic alone at its own lr, and the actor's weights, lr schedule and Adam state wait."""
+    args, src_path, src = _source_run(tmp_path)
+    actor_only = {k: v for k, v in src.items() if k in ("config", "actor", "iteration")}
+    torch.save(actor_only, tmp_path / "actor_only.pt")
+    cfg, _ = parse_config(smoke_args(tmp_path / "b", *args, "--run.init_from", str(tmp_path / "actor_only.pt"),
+                                     "--ppo.critic_warmup_iterations", "2", "--ppo.critic_warmup_lr", "0.01"),
+                          recipe_defaults("train_full"))
+    tuned = Trainer(cfg, quiet=True)
+    weights = lambda m: {k: v.clone() for k, v in m.state_dict().items() if "norm" not in k}  # normalisers keep counting
+    actor0, critic0, lr0 = weights(tuned.actor), weights(tuned.critic), tuned.lr_schedule.lr
+    batch = next(iter(tuned.collector))
+    for it in range(2):
+        out = tuned.update(batch.clone())
+        tuned.iteration += 1
+        assert out["ppo/critic_warmup"] == 1.0 and out["ppo/lr"] == 0.01
+        assert all(torch.equal(v, actor0[k]) for k, v in weights(tuned.actor).items())
+        assert all(g["lr"] == 0.01 for g in tuned.optimizer.param_groups)
+    assert any(not torch.equal(v, critic0[k]) for k, v in weights(tuned.critic).items())
+    actor_params = {id(p) for p in tuned.actor.parameters()}
+    assert not any(id(p) in actor_params for p in tuned.optimizer.state)  # no Adam moments for the actor yet
+    assert tuned.lr_schedule.lr == lr0
+    out = tuned.update(batch.clone())
+    assert out["ppo/critic_warmup"] == 0.0
+    assert any(not torch.equal(v, actor0[k]) for k, v in weights(tuned.actor).items())
+
+
 def test_kl_target_anneals_only_when_asked_and_moves_the_thresholds():
     opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
     fixed = AdaptiveKLSchedule(opt, PPOConfig(target_kl=0.05))

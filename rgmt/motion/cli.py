@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{inspect,qc,convert}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{inspect,qc,convert,crouch}")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("paths", nargs="+", metavar="PATH", help=f"motion files, folders, or '{BUNDLED}'")
     common.add_argument("--fps", type=float, default=50.0, help="control rate the clips are resampled to (default 50)")
@@ -212,7 +212,26 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("-o", "--output", required=True, metavar="OUT.pt", help="library file to write")
     conv.add_argument("--drop-failing", action="store_true", help="leave clips that fail QC out of the library")
     conv.add_argument("--device", default="cpu", help=argparse.SUPPRESS)
+    _add_crouch_parser(sub)
     return parser
+
+
+def _add_crouch_parser(sub) -> None:
+    from rgmt.motion.crouch import CrouchConfig
+
+    cr = sub.add_parser(
+        "crouch", help="write crouched copies (pelvis lowered, feet kept in place) as LAFAN1-G1 CSVs",
+        description="Crouched copies of motions (rgmt.motion.crouch): the pelvis lowered and leaning forward, the "
+                    "centre of mass and both feet where they were. One <name>~crouch.csv per clip (30 fps) and a "
+                    "crouch.json with the settings and what each copy reached.",
+    )
+    cr.add_argument("paths", nargs="+", metavar="PATH", help="motion files, folders or motion sets (SPLIT.json:SET)")
+    cr.add_argument("-o", "--output-dir", required=True, metavar="DIR", help="folder to write the copies to")
+    cr.add_argument("--source-fps", type=float, default=None, help="frame rate of files that store none (LAFAN1 CSV: 30)")
+    cr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    for f in dataclasses.fields(CrouchConfig):
+        cr.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default, dest=f.name,
+                        help=f"(default {f.default})")
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None, err: TextIO | None = None) -> int:
@@ -223,6 +242,8 @@ def main(argv: Sequence[str] | None = None, out: TextIO | None = None, err: Text
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
         return int(exc.code or 0)
+    if args.command == "crouch":
+        return _crouch(args, out, err)
     try:
         config = _parse_qc(args.qc)
         if args.fps <= 0 or not math.isfinite(args.fps) or (args.source_fps is not None and args.source_fps <= 0):
@@ -275,3 +296,46 @@ def _run(args, config: QCConfig, out: TextIO, err: TextIO) -> int:
     if args.strict and failed:
         return EXIT_QC_FAILED
     return status
+
+
+def _crouch(args, out: TextIO, err: TextIO) -> int:
+    """``crouch``: one crouched CSV per clip; a clip that cannot be read or crouched is reported and skipped."""
+    import json
+
+    from rgmt.motion.crouch import CROUCH_SUFFIX, CrouchConfig, crouch_raw
+    from rgmt.motion.formats.lafan_csv import LAFAN_FPS, write_lafan_csv
+    from rgmt.motion.preprocess import read_raw_motions
+    from rgmt.motion.resample import resample
+
+    try:
+        cfg = CrouchConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(CrouchConfig)})
+        raws = read_raw_motions(args.paths, source_fps=args.source_fps)
+    except (ValueError, KeyError, OSError) as exc:
+        _report_error(str(exc), err)
+        return EXIT_BAD_INPUT
+    outdir = Path(args.output_dir)
+    rows, failed = [], 0
+    it = raws
+    if not args.no_progress and len(raws) > 1:
+        from tqdm.auto import tqdm
+
+        it = tqdm(raws, desc="crouching", unit="clip", file=err)
+    for raw in it:
+        try:
+            copy = crouch_raw(resample(raw, LAFAN_FPS), cfg)
+        except ValueError as exc:
+            _report_error(str(exc), err)
+            failed += 1
+            continue
+        path = write_lafan_csv(copy, outdir / f"{raw.name.replace('/', '_')}{CROUCH_SUFFIX}.csv")
+        rows.append({"source": raw.source_path, "clip": raw.name, "file": path.name,
+                     **{k[len("crouch_"):]: v for k, v in copy.meta.items() if k.startswith("crouch_")}})
+    if rows:
+        (outdir / "crouch.json").write_text(json.dumps({"config": dataclasses.asdict(cfg), "clips": rows}, indent=2))
+        print(f"{'clip':<28} {'max drop':>9} {'mean drop':>10} {'foot err':>9} {'foot tilt':>10}", file=out)
+        for r in rows:
+            print(f"{r['clip']:<28} {r['max_drop_m']:>8.3f}m {r['mean_drop_m']:>9.3f}m {1000 * r['max_foot_error_m']:>7.1f}mm "
+                  f"{math.degrees(r['max_foot_tilt_rad']):>8.1f}deg", file=out)
+    print(f"wrote {len(rows)} crouched cop{'y' if len(rows) == 1 else 'ies'} to {outdir}"
+          + (f"; {failed} clip(s) could not be crouched" if failed else ""), file=out)
+    return EXIT_BAD_INPUT if failed or not rows else EXIT_OK

@@ -79,6 +79,17 @@ class ForwardKinematics:
         return torch.stack(xpos, dim=-2), torch.stack(xquat, dim=-2)
 
 
+    def joint_axes(self, body_pos: Tensor, body_quat: Tensor) -> tuple[Tensor, Tensor]:
+        """World anchor [..., J, 3] and unit axis [..., J, 3] of every hinge joint (qpos order), from
+        the body poses :meth:`__call__` returned. A point ``p`` moved by joint ``j`` moves at
+        ``axis × (p - anchor)`` per radian: an exact Jacobian from one forward pass."""
+        bodies = [b for b, adr in sorted(((b, a) for b, a in enumerate(self._qadr) if a is not None), key=lambda x: x[1])]
+        q = body_quat[..., bodies, :]
+        axis = quat_apply(q, self._axis[bodies].to(q).expand(q.shape[:-1] + (3,)))
+        anchor = body_pos[..., bodies, :] + quat_apply(q, self._anchor[bodies].to(q).expand(q.shape[:-1] + (3,)))
+        return anchor, axis
+
+
 def lowest_foot_point(body_pos_w: Tensor, body_quat_w: Tensor, body_names: tuple[str, ...] = g1.BODY_NAMES) -> Tensor:
     """Height [...] of the lowest sole corner of either foot (rotation-aware floor contact check)."""
     corners = torch.as_tensor(g1.FOOT_SOLE_CORNERS, dtype=body_pos_w.dtype, device=body_pos_w.device)

@@ -50,6 +50,11 @@ class PPOConfig:
     lr_factor: float = 1.5
     min_lr: float = 1e-5
     max_lr: float = 1e-2
+    # Fine-tuning an actor-only checkpoint (a release keeps no critic): the first N iterations train
+    # only the fresh critic, at critic_warmup_lr, so the actor's first updates follow a fitted value
+    # rather than a random one. The actor, its lr schedule and its Adam moments wait until then.
+    critic_warmup_iterations: int = 0
+    critic_warmup_lr: float = 1e-3
 
     def to_dict(self) -> dict:
         return asdict(self)

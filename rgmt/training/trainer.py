@@ -213,15 +213,22 @@ class Trainer:
         sums: dict[str, torch.Tensor] = {}
         count = 0
         zero = torch.zeros((), device=flat.device)
+        warmup = self.iteration < ppo.critic_warmup_iterations  # the critic alone learns (ppo.critic_warmup_iterations)
+        if warmup or not ppo.adaptive_lr:
+            for group in self.optimizer.param_groups:
+                group["lr"] = ppo.critic_warmup_lr if warmup else self.lr_schedule.lr
         for _ in range(ppo.epochs):
             perm = torch.randperm(flat.numel(), device=flat.device)
             for j in range(ppo.minibatches):
                 mb = flat[perm[j * mb_size : (j + 1) * mb_size]]
                 out = self.loss(mb)
                 kl = self.dist.mean(out["kl"])  # collecting vs current policy, before this minibatch's step (mean over ranks)
-                if ppo.adaptive_lr:
-                    self.lr_schedule.step(kl)  # sets the lr of the step below
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", zero)
+                if warmup:  # no actor gradient: Adam leaves the actor's weights and moments as they are
+                    total = out["loss_critic"]
+                else:
+                    if ppo.adaptive_lr:
+                        self.lr_schedule.step(kl)  # sets the lr of the step below
+                    total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", zero)
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 self.dist.average_gradients(self.params)
@@ -237,7 +244,8 @@ class Trainer:
                 count += 1
         update_normalizers(self.actor, self.critic, tensordict=flat, reduce=self.dist.sum_moments if self.dist.enabled else None)
         out = {k: float(v) / count for k, v in sums.items()}
-        out["ppo/lr"] = self.lr_schedule.lr
+        out["ppo/lr"] = ppo.critic_warmup_lr if warmup else self.lr_schedule.lr
+        out["ppo/critic_warmup"] = float(warmup)
         return out
 
     @staticmethod

@@ -17,7 +17,7 @@ from rgmt.motion.clip import RawMotion
 from rgmt.motion.formats._common import fail, make_raw, quat_to_wxyz_tensor, resolve_fps
 from rgmt.robot.g1 import JOINT_NAMES
 
-__all__ = ["read_lafan_csv", "LAFAN_FPS", "LAFAN_COLUMNS"]
+__all__ = ["read_lafan_csv", "write_lafan_csv", "LAFAN_FPS", "LAFAN_COLUMNS"]
 
 SOURCE_FORMAT = "lafan_csv"
 LAFAN_FPS = 30.0
@@ -101,3 +101,19 @@ def read_lafan_csv(path: str | Path, fps: float | None = None) -> list[RawMotion
             meta=meta,
         )
     ]
+
+
+def write_lafan_csv(raw: RawMotion, path: str | Path) -> Path:
+    """Write ``raw`` as a LAFAN1-G1 CSV (36 columns, quaternion xyzw). The format stores no frame
+    rate and readers assume 30 fps, so a motion at another rate is an error rather than a file
+    that would replay at the wrong speed."""
+    path = Path(path)
+    if abs(raw.fps - LAFAN_FPS) > 1e-9:
+        raise ValueError(f"{path}: a LAFAN1-G1 CSV is read at {LAFAN_FPS:g} fps, {raw.name} is at {raw.fps:g} fps; "
+                         "resample it first (rgmt.motion.resample)")
+    q = raw.root_quat.detach().cpu().double().numpy()
+    data = np.concatenate([raw.root_pos.detach().cpu().double().numpy(), q[:, 1:], q[:, :1],
+                           raw.joint_pos.detach().cpu().double().numpy()], axis=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, data, delimiter=",", fmt="%.9g")
+    return path
