@@ -40,6 +40,23 @@ def test_failures_concentrate_starts_on_and_before_the_failing_bin():
     assert s.failure_rate[3] < 0.01
 
 
+def test_kernel_smoothing_stays_within_each_clip():
+    """smoothed[b] = sum_k kernel[k] * rate[b + k] over bins of b's own clip, mixed with the time shares."""
+    s = AdaptiveStartSampler(library(), bin_s=1.0, uniform_ratio=0.2, alpha=0.5, kernel_size=3, kernel_decay=0.5)
+    s.update(s.bin_clip, s.bin_first, torch.zeros(s.num_bins, dtype=torch.bool))
+    s.update(torch.tensor([1, 0]), torch.tensor([0, 0]), torch.ones(2, dtype=torch.bool))  # clip b's first bin, clip a's first
+    rate = s.rates()
+    expected = torch.zeros(s.num_bins)
+    for b in range(s.num_bins):
+        for k, w in enumerate((1.0, 0.5, 0.25)):
+            if b + k < s.num_bins and s.bin_clip[b + k] == s.bin_clip[b]:
+                expected[b] += w * rate[b + k]
+    expected = 0.2 * s.time_share + 0.8 * expected / expected.sum()
+    assert torch.allclose(s.probabilities(), expected, atol=1e-7)
+    # clip a's last bin never failed and gets nothing from clip b's first bin, which did
+    assert rate[4] == 0 and rate[5] > 0 and torch.isclose(s.probabilities()[4], 0.2 * s.time_share[4])
+
+
 def test_rates_do_not_depend_on_how_often_a_bin_was_drawn():
     """A bin drawn 200 times and one drawn once, both always failing, are equally hard: with
     BeyondMimic's small alpha the raw EMA would weigh the first 150x more (a rich-get-richer loop)."""

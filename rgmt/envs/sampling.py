@@ -91,6 +91,15 @@ class AdaptiveStartSampler:
         self.debiased = True  # False only for samplers restored from states saved before the correction
         # kernel[k] weights a failure in bin b onto bin b - k (same clip only)
         self.kernel = torch.tensor([kernel_decay**k for k in range(max(1, kernel_size))], device=dev)
+        # the kernel as (source bin, destination bin, weight) triples, built once: one index_add per draw
+        src, dst, weight = [], [], []
+        for k, w in enumerate(self.kernel.tolist()):
+            s = torch.arange(k, self.num_bins, device=dev)
+            same_clip = self.bin_clip[s] == self.bin_clip[s - k]
+            src.append(s[same_clip])
+            dst.append(s[same_clip] - k)
+            weight.append(torch.full_like(s[same_clip], w, dtype=torch.float32))
+        self._smooth_src, self._smooth_dst, self._smooth_w = torch.cat(src), torch.cat(dst), torch.cat(weight)
 
     def bin_of(self, clip: Tensor, frame: Tensor) -> Tensor:
         return self.bin_offset[clip] + torch.div(frame, self.bin_frames, rounding_mode="floor")
@@ -108,14 +117,10 @@ class AdaptiveStartSampler:
     def probabilities(self) -> Tensor:
         """Probability of each bin as a start bin."""
         rate = self.rates()
-        smoothed = torch.zeros_like(rate)
-        for k, w in enumerate(self.kernel.tolist()):
-            src = torch.arange(k, self.num_bins, device=rate.device)
-            dst = src - k
-            same_clip = self.bin_clip[src] == self.bin_clip[dst]
-            smoothed.index_add_(0, dst[same_clip], w * rate[src[same_clip]])
+        smoothed = torch.zeros_like(rate).index_add_(0, self._smooth_dst, self._smooth_w * rate[self._smooth_src])
         total = smoothed.sum()
-        fail_share = smoothed / total if total > 0 else self.time_share
+        # no failures yet: the time shares (a where, not an if: no read-back from a GPU at each reset)
+        fail_share = torch.where(total > 0, smoothed / total.clamp_min(1e-30), self.time_share)
         return self.uniform_ratio * self.time_share + (1.0 - self.uniform_ratio) * fail_share
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
