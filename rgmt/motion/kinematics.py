@@ -78,7 +78,6 @@ class ForwardKinematics:
             xquat.append(quat)
         return torch.stack(xpos, dim=-2), torch.stack(xquat, dim=-2)
 
-
     def joint_axes(self, body_pos: Tensor, body_quat: Tensor) -> tuple[Tensor, Tensor]:
         """World anchor [..., J, 3] and unit axis [..., J, 3] of every hinge joint (qpos order), from
         the body poses :meth:`__call__` returned. A point ``p`` moved by joint ``j`` moves at

@@ -231,8 +231,11 @@ class Trainer:
                     total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", zero)
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
-                self.dist.average_gradients(self.params)
-                grad_norm = torch.nn.utils.clip_grad_norm_(self.params, ppo.max_grad_norm)
+                # in the warm-up only the critic has gradients; the actor's stay None on every rank, so
+                # Adam keeps no state for it (a zero-filled gradient would advance its step count)
+                params = [p for p in self.params if p.grad is not None] if warmup else self.params
+                self.dist.average_gradients(params)
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, ppo.max_grad_norm)
                 self.optimizer.step()
                 stats = {
                     "loss/objective": out["loss_objective"], "loss/critic": out["loss_critic"],
