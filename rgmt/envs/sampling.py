@@ -89,11 +89,11 @@ class AdaptiveStartSampler:
         # a bin was drawn before, not by how often it fails (mean rate 0.07 where ~0.9 failed).
         self.observations = torch.zeros(self.num_bins, device=dev)
         self.debiased = True  # False only for samplers restored from states saved before the correction
-        # kernel[k] weights a failure in bin b onto bin b - k (same clip only)
-        self.kernel = torch.tensor([kernel_decay**k for k in range(max(1, kernel_size))], device=dev)
-        # the kernel as (source bin, destination bin, weight) triples, built once: one index_add per draw
+        # the kernel weights a failure in bin b onto bin b - k by kernel_decay^k (same clip only), as
+        # (source bin, destination bin, weight) triples built once: one index_add per draw
         src, dst, weight = [], [], []
-        for k, w in enumerate(self.kernel.tolist()):
+        for k in range(max(1, kernel_size)):
+            w = kernel_decay**k
             s = torch.arange(k, self.num_bins, device=dev)
             same_clip = self.bin_clip[s] == self.bin_clip[s - k]
             src.append(s[same_clip])

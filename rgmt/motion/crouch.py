@@ -61,6 +61,9 @@ class CrouchConfig:
             raise ValueError(f"crouch depth must be > 0 m, got {self.depth}")
         if not self.period_s > 0:
             raise ValueError(f"crouch period must be > 0 s, got {self.period_s}")
+        for name in ("iterations", "balance_rounds", "reach_rounds"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"crouch {name} must be at least 1, got {getattr(self, name)}")
 
 
 def crouch_drop(height: Tensor, t: Tensor, cfg: CrouchConfig) -> Tensor:
@@ -135,9 +138,10 @@ def crouch_raw(raw: RawMotion, cfg: CrouchConfig | None = None, fk: ForwardKinem
     (they belong to the original pose).
 
     Where the legs cannot keep a foot in place (the ankle's dorsiflexion limit of 50 deg binds
-    first), that stretch crouches less: its drop is lowered by 3 cm and smoothed over half a
-    second, and the legs are solved again, until every foot is within ``max_foot_error_m`` and
-    ``max_foot_tilt_rad`` of where it was."""
+    first) or a body would go below the floor, that stretch crouches less: its drop is halved (at
+    least 3 cm less, none at all below 5 mm) and smoothed over half a second, and the legs are
+    solved again, until every foot is within ``max_foot_error_m`` and ``max_foot_tilt_rad`` of
+    where it was."""
     from rgmt.motion.preprocess import default_fk
 
     cfg = cfg or CrouchConfig()
@@ -168,8 +172,9 @@ def crouch_raw(raw: RawMotion, cfg: CrouchConfig | None = None, fk: ForwardKinem
                 fk, root_pos, root_quat, joint_pos, body_pos[:, feet], body_quat[:, feet], iterations=steps
             )
             steps = max(5, cfg.iterations // 2)
-            shift = shift + com_target - center_of_mass(*fk(root_pos, root_quat, joint_pos))[:, :2]
-        low = fk(root_pos, root_quat, joint_pos)[0][:, others, 2].amin(dim=-1)
+            pose = fk(root_pos, root_quat, joint_pos)  # the solved pose, before the next shift
+            shift = shift + com_target - center_of_mass(*pose)[:, :2]
+        low = pose[0][:, others, 2].amin(dim=-1)
         bad = (foot_err.amax(dim=-1) > cfg.max_foot_error_m) | (foot_tilt.amax(dim=-1) > cfg.max_foot_tilt_rad)
         bad |= low < floor - 1e-3
         if not bool(bad.any()):
@@ -181,7 +186,7 @@ def crouch_raw(raw: RawMotion, cfg: CrouchConfig | None = None, fk: ForwardKinem
         # reach can sit in the wrong basin of the least-squares problem
         joint_pos = torch.where(bad.unsqueeze(-1), raw.joint_pos, joint_pos)
         steps = cfg.iterations
-    com_err = (center_of_mass(*fk(root_pos, root_quat, joint_pos))[:, :2] - com_target).norm(dim=-1)
+    com_err = (center_of_mass(*pose)[:, :2] - com_target).norm(dim=-1)
     if bool(bad.any()):
         f = int(bad.nonzero()[0])
         raise ValueError(
@@ -203,7 +208,3 @@ def crouch_raw(raw: RawMotion, cfg: CrouchConfig | None = None, fk: ForwardKinem
                   crouch_max_foot_tilt_rad=float(foot_tilt.max()), crouch_max_com_error_m=float(com_err.max())),
     )
 
-
-def with_crouches(raws: list[RawMotion], cfg: CrouchConfig | None = None) -> list[RawMotion]:
-    """Every motion followed by its crouched copy."""
-    return [m for r in raws for m in (r, crouch_raw(r, cfg))]

@@ -48,6 +48,8 @@ class ForwardKinematics:
                 raise ValueError(f"body {self.body_names[b - 1]!r}: only single hinge joints are supported")
             axes.append(model.jnt_axis[j] if n else np.zeros(3))
             anchors.append(model.jnt_pos[j] if n else np.zeros(3))
+        # the body each hinge turns, in qpos order (for joint_axes)
+        self._joint_body = [b for b, _ in sorted(((b, a) for b, a in enumerate(self._qadr) if a is not None), key=lambda x: x[1])]
         self._axis = torch.as_tensor(np.array(axes), dtype=dtype)
         self._anchor = torch.as_tensor(np.array(anchors), dtype=dtype)
 
@@ -82,7 +84,7 @@ class ForwardKinematics:
         """World anchor [..., J, 3] and unit axis [..., J, 3] of every hinge joint (qpos order), from
         the body poses :meth:`__call__` returned. A point ``p`` moved by joint ``j`` moves at
         ``axis × (p - anchor)`` per radian: an exact Jacobian from one forward pass."""
-        bodies = [b for b, adr in sorted(((b, a) for b, a in enumerate(self._qadr) if a is not None), key=lambda x: x[1])]
+        bodies = self._joint_body
         q = body_quat[..., bodies, :]
         axis = quat_apply(q, self._axis[bodies].to(q).expand(q.shape[:-1] + (3,)))
         anchor = body_pos[..., bodies, :] + quat_apply(q, self._anchor[bodies].to(q).expand(q.shape[:-1] + (3,)))
