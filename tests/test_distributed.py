@@ -97,6 +97,14 @@ def worker(mode: str, out: Path) -> None:
         resumed.train()
         dump["b"] = _learner_state(resumed)
         dump["norm"] = _normaliser_check(rank)
+        # a critic warm-up under two ranks: the actor waits (weights, Adam state) on every rank
+        warm = Trainer(_worker_cfg(out / "w", "--run.iterations", "2", "--ppo.critic_warmup_iterations", "2"))
+        before = _learner_state(warm)["model"]
+        warm.train()
+        actor_ids = {id(p) for p in warm.actor.parameters()}
+        dump["warmup"] = {"before": before, "after": _learner_state(warm)["model"],
+                          "actor_adam_states": sum(id(p) in actor_ids for p in warm.optimizer.state),
+                          "critic_adam_states": sum(id(p) not in actor_ids for p in warm.optimizer.state)}
         torch.save(dump, out / f"rank{rank}.pt")
         # then rank 1 raises in its first update while rank 0 waits in a collective: the job must end
         tr = Trainer(_worker_cfg(out / "c", "--run.iterations", "50"))
@@ -155,6 +163,17 @@ def test_normalisers_merge_every_ranks_samples(two_rank_run):
         for got, want in zip(r["norm"]["merged"], r["norm"]["alone"]):
             torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
     _assert_same(ranks[0]["norm"]["merged"], ranks[1]["norm"]["merged"])
+
+
+def test_critic_warmup_holds_the_actor_on_every_rank(two_rank_run):
+    _, ranks = two_rank_run
+    for r in ranks:
+        w = r["warmup"]
+        weights = [k for k in w["before"] if "norm" not in k]  # the normalisers keep counting
+        assert all(torch.equal(w["before"][k], w["after"][k]) for k in weights if k.startswith("actor."))
+        assert any(not torch.equal(w["before"][k], w["after"][k]) for k in weights if k.startswith("critic."))
+        assert w["actor_adam_states"] == 0 and w["critic_adam_states"] > 0
+    _assert_same(ranks[0]["warmup"]["after"], ranks[1]["warmup"]["after"], "warmup")  # one learner state
 
 
 def test_only_rank_zero_writes_the_run_folder(two_rank_run):
