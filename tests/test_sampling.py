@@ -103,6 +103,26 @@ def test_uniform_sampler_has_no_state():
     assert s.state_dict() == {}
 
 
+def test_observe_step_counts_only_the_episodes_that_ended():
+    """The env calls ``observe_step`` with every env each step; weighting by ``done`` (no boolean
+    indexing, so no read-back on a GPU) must record exactly what indexing the ended episodes did,
+    whatever the envs still running hold."""
+    g = torch.Generator().manual_seed(3)
+    masked, indexed = AdaptiveStartSampler(library(), alpha=0.3), AdaptiveStartSampler(library(), alpha=0.3)
+    for _ in range(5):
+        clip, frame = masked.sample(64, generator=g)
+        done = torch.rand(64, generator=g) < 0.3
+        terminated = torch.rand(64, generator=g) < 0.5  # set on running envs too: must not count
+        masked.observe_step(clip, frame, clip, frame, done, terminated)
+        indexed.update(clip[done], frame[done], (terminated & done)[done])
+    assert masked.observations.sum() > 0
+    assert torch.equal(masked.observations, indexed.observations)
+    assert torch.equal(masked.failure_rate, indexed.failure_rate)
+    none_ended = AdaptiveStartSampler(library(), alpha=0.3)
+    none_ended.observe_step(clip, frame, clip, frame, torch.zeros(64, dtype=torch.bool), terminated)
+    assert none_ended.observations.sum() == 0 and none_ended.failure_rate.sum() == 0
+
+
 def _episodes_that_all_fail_at(s, fail_frame: int, starts: torch.Tensor):
     """Feed one batch of clip-a episodes started at ``starts`` through ``observe_step`` as the env
     would, frame by frame: every episode fails when it reaches ``fail_frame``."""

@@ -131,17 +131,19 @@ class AdaptiveStartSampler:
 
     def observe_step(self, start_clip: Tensor, start_frame: Tensor, clip: Tensor, frame: Tensor,
                      done: Tensor, terminated: Tensor) -> None:
-        """The env's call after every step (all envs): the episodes that ended, by their starts."""
-        if done.any():
-            self.update(start_clip[done], start_frame[done], terminated[done])
+        """The env's call after every step (all envs): the episodes that ended, by their starts.
+        Weighted by ``done`` rather than indexed with it, so a GPU step reads nothing back."""
+        self.update(start_clip, start_frame, terminated, ended=done)
 
-    def update(self, clip: Tensor, frame: Tensor, failed: Tensor) -> None:
-        """Record finished episodes: their start (clip, frame) and whether they failed."""
+    def update(self, clip: Tensor, frame: Tensor, failed: Tensor, ended: Tensor | None = None) -> None:
+        """Record finished episodes: their start (clip, frame) and whether they failed. With
+        ``ended``, only the entries where it is true count (the others may hold anything)."""
         if clip.numel() == 0:
             return
         b = self.bin_of(clip, frame)
-        count = torch.zeros_like(self.failure_rate).index_add_(0, b, torch.ones_like(b, dtype=torch.float32))
-        fails = torch.zeros_like(self.failure_rate).index_add_(0, b, failed.float())
+        counted = torch.ones_like(b, dtype=torch.bool) if ended is None else ended.reshape(b.shape)
+        count = torch.zeros_like(self.failure_rate).index_add_(0, b, counted.float())
+        fails = torch.zeros_like(self.failure_rate).index_add_(0, b, (failed.reshape(b.shape) & counted).float())
         seen = count > 0
         rate = torch.where(seen, fails / count.clamp_min(1), self.failure_rate)
         # EMA per observed bin; a bin seen k times in one batch moves k steps.
