@@ -96,6 +96,37 @@ def test_trajectories_are_identical_to_the_thread_backend():
     ref.close(), new.close()
 
 
+@pytest.mark.parametrize("sim_name", ["mujoco", "mujoco_threads"])
+def test_push_adds_velocity_to_the_masked_rows_only(sim_name):
+    """``push(mask, dqvel)``, domain randomisation's interval push, is ``set_state`` of the pushed
+    rows with their velocity raised, ``reset=False``: the same trajectory after it; none pushed, none changed."""
+    n, model = 4, g1.load_model()
+    sims = [make_sim_backend(sim_name, model, n, decimation=4, device="cpu", num_threads=2) for _ in range(2)]
+    q, v = _starts(n)
+    g = torch.Generator().manual_seed(3)
+    for sim in sims:
+        sim.set_state(torch.arange(n), q, v)
+        sim.step(_ctrl(n, torch.Generator().manual_seed(0)))
+    mask = torch.tensor([True, False, False, True])
+    dq = torch.zeros(n, model.nv)
+    dq[:, :6] = torch.rand(n, 6, generator=g) - 0.5
+    before = sims[0].state
+    sims[0].push(mask, dq)
+    st = sims[1].state
+    sims[1].set_state(torch.tensor([0, 3]), st.qpos[[0, 3]], st.qvel[[0, 3]] + dq[[0, 3]], reset=False)
+    _assert_same(sims[0], sims[1], "after the push")
+    after = sims[0].state
+    assert torch.equal(after.qvel[~mask], before.qvel[~mask]) and not torch.equal(after.qvel[mask], before.qvel[mask])
+    ctrl = _ctrl(n, g)
+    for sim in sims:
+        sim.step(ctrl)
+    _assert_same(sims[0], sims[1], "a step after the push")
+    sims[0].push(torch.zeros(n, dtype=torch.bool), dq)
+    _assert_same(sims[0], sims[1], "after an empty push")
+    for sim in sims:
+        sim.close()
+
+
 def test_settle_without_steps_only_lifts():
     ref, new = _pair(2)
     q, v = _starts(2)

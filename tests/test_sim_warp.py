@@ -125,6 +125,59 @@ def test_graph_replay_matches_plain_calls_through_steps_and_resets():
         s.close()
 
 
+def test_push_is_a_masked_set_state_bit_for_bit():
+    """The Warp push writes all rows masked (no read-back of the mask on a GPU); it must equal
+    ``set_state`` of the pushed rows with ``reset=False``, kinematics of the others kept."""
+    model = g1.load_model()
+    sims = [make_sim_backend("warp", model, 3, decimation=4, device=DEVICE) for _ in range(2)]
+    q = torch.tensor(np.concatenate([[0, 0, 0.756, 1, 0, 0, 0], g1.DEFAULT_JOINT_POS]), dtype=torch.float32).repeat(3, 1)
+    ctrl = (q[:, 7:] + 0.2 * torch.randn(3, 29, generator=torch.Generator().manual_seed(0))).to(DEVICE)
+    for s in sims:
+        s.set_state(torch.arange(3), q, torch.zeros(3, 35))
+        s.step(ctrl)
+    mask = torch.tensor([False, True, False], device=DEVICE)
+    dq = torch.zeros(3, 35, device=DEVICE)
+    dq[:, :6] = 0.3
+    sims[0].push(mask, dq)
+    st = sims[1].state
+    sims[1].set_state(torch.tensor([1]), st.qpos[[1]], st.qvel[[1]] + dq[[1]], reset=False)
+    for k in ("qpos", "qvel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w"):
+        assert torch.equal(getattr(sims[0].state, k), getattr(sims[1].state, k)), k
+    for s in sims:
+        s.step(ctrl)
+    a, b = sims[0].state, sims[1].state
+    for k in ("qpos", "qvel", "body_pos_w"):
+        if DEVICE.type == "cpu":
+            assert torch.equal(getattr(a, k), getattr(b, k)), k
+        else:  # contact ordering from atomics may differ between launches
+            torch.testing.assert_close(getattr(a, k), getattr(b, k), atol=1e-3, rtol=1e-3)
+    for s in sims:
+        s.close()
+
+
+@pytest.mark.skipif(DEVICE.type != "cuda", reason="host syncs exist only on a GPU (RGMT_WARP_TEST_DEVICE=cuda)")
+def test_a_step_with_pushes_and_adaptive_starts_reads_nothing_back(stand_library):
+    """The env's step on the GPU, with domain randomisation's pushes due and the adaptive start
+    sampler recording episodes, makes no synchronising torch call (resets aside: they read back
+    which rows restart)."""
+    cfg = G1TrackingEnvConfig(sim="warp")
+    cfg.domain_randomization.enabled = True
+    cfg.domain_randomization.push_interval_s = (0.02, 0.05)  # due at once, again and again
+    cfg.reset.adaptive_sampling = True
+    env = G1TrackingEnv(stand_library, num_envs=4, config=cfg, seed=0, device=DEVICE)
+    td = env.reset()
+    td = env._step(td.set("action", torch.zeros(4, 29, device=DEVICE)))  # warm-up (graph capture)
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        for _ in range(3):
+            td = env._step(td.set("action", torch.zeros(4, 29, device=DEVICE)))
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert torch.isfinite(td["reward"]).all()
+    env.close()
+
+
 def test_check_env_specs_with_recovery_and_randomisation(dr_env):
     check_env_specs(dr_env, seed=0)
     td = dr_env.reset()

@@ -2,7 +2,7 @@
 
 Model parameters (foot friction, torso COM, link masses, PD gains) are drawn once per world when
 the env is built, as BeyondMimic does ("startup" events), so the step and reset paths stay free
-of model edits. Pushes overwrite the root velocity of the worlds whose push timer ran out.
+of model edits. Pushes add a random root velocity to the worlds whose push timer ran out.
 
 MuJoCo's derived constants (``body_subtreemass``, ``dof_invweight0`` ...; ``mj_setConst``) keep
 their nominal values: the dynamics read masses and inertias directly, and the constants only
@@ -29,6 +29,7 @@ class DomainRandomizer:
         self.step_dt = step_dt
         self.device = device
         self.push_timer = torch.zeros(sim.num_envs, device=device)
+        self.push_bound = torch.tensor(cfg.push_lin_vel + cfg.push_ang_vel, device=device)  # made once: a copy to a GPU waits
         model = sim.model
         names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) or "" for i in range(model.ngeom)]
         self.foot_geoms = np.array([i for i, n in enumerate(names) if "_foot" in n and n.endswith("_collision")])
@@ -67,16 +68,13 @@ class DomainRandomizer:
         self.push_timer[ids] = self._draw_timer(ids.numel(), generator)
 
     def after_step(self, generator: torch.Generator) -> Tensor:
-        """Push the worlds whose timer expired; returns their ids."""
+        """Push the worlds whose timer expired; returns their mask. Drawn for every world and
+        applied where due, so a GPU step reads nothing back."""
         self.push_timer -= self.step_dt
-        ids = (self.push_timer <= 0).nonzero().squeeze(-1)
-        if ids.numel() == 0:
-            return ids
-        k = ids.numel()
-        state = self.sim.state
-        qpos, qvel = state.qpos[ids], state.qvel[ids].clone()
-        bound = torch.tensor(self.cfg.push_lin_vel + self.cfg.push_ang_vel, device=self.device)
-        qvel[:, :6] += (torch.rand(k, 6, device=self.device, generator=generator) * 2 - 1) * bound
-        self.sim.set_state(ids, qpos, qvel, reset=False)
-        self.push_timer[ids] = self._draw_timer(k, generator)
-        return ids
+        due = self.push_timer <= 0
+        n, nv = self.sim.num_envs, self.sim.model.nv
+        dqvel = torch.zeros(n, nv, device=self.device)
+        dqvel[:, :6] = (torch.rand(n, 6, device=self.device, generator=generator) * 2 - 1) * self.push_bound
+        self.sim.push(due, dqvel)
+        self.push_timer = torch.where(due, self._draw_timer(n, generator), self.push_timer)
+        return due

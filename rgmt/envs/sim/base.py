@@ -86,6 +86,11 @@ class SimBackend(Protocol):
 
     def settle(self, env_ids: Tensor, ctrl: Tensor, num_steps: int, clearance: Tensor | None = None) -> None: ...
 
+    def push(self, mask: Tensor, dqvel: Tensor) -> None:
+        """Add ``dqvel`` [N, nv] to the velocities of the rows where ``mask`` [N] (an interval push:
+        no reset, the other rows untouched). A GPU backend must not read ``mask`` back."""
+        ...
+
     @property
     def state(self) -> SimState: ...
 
@@ -132,6 +137,14 @@ class HostStateCache:
 
     def _convert_state(self, rows: np.ndarray | None = None) -> SimState:
         raise NotImplementedError
+
+    def push(self, mask: Tensor, dqvel: Tensor) -> None:
+        """``SimBackend.push`` as a write of the pushed rows only (reading the mask is free on the host)."""
+        ids = mask.reshape(-1).nonzero().squeeze(-1)
+        if ids.numel() == 0:
+            return
+        st = self.state_rows(ids)
+        self.set_state(ids, st.qpos, st.qvel + dqvel[ids].to(st.qvel), reset=False)
 
     @property
     def state(self) -> SimState:

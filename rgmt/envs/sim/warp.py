@@ -298,6 +298,18 @@ class MujocoWarpBackend:
             v[k][ids] = new
         self._state = None
 
+    def push(self, mask: Tensor, dqvel: Tensor) -> None:
+        """``set_state(ids, qpos[ids], qvel[ids] + dqvel[ids], reset=False)`` for ``ids`` where
+        ``mask``, bit for bit, as masked writes of all rows: nothing read back, every step."""
+        v = self.v
+        m = mask.to(self.device).reshape(-1)
+        v["qvel"].copy_(torch.where(m[:, None], v["qvel"] + dqvel.to(self.device, torch.float32), v["qvel"]))
+        keep = {k: v[k].clone() for k in ("xpos", "xquat", "cvel", "subtree_com")}
+        self._launch(self._kinematics, key=("kinematics",))
+        for k, old in keep.items():
+            v[k].copy_(torch.where(m.reshape(-1, *([1] * (old.dim() - 1))), v[k], old))
+        self._state = None
+
     def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None:
         ids = env_ids.to(self.device).long().reshape(-1)
         if ids.numel() == 0:
