@@ -8,7 +8,7 @@ import torch
 
 from rgmt.motion import bundled_motions, read_motion_file
 from rgmt.motion.cli import main as motion_cli
-from rgmt.motion.crouch import CROUCH_SUFFIX, CrouchConfig, center_of_mass, crouch_drop, crouch_raw
+from rgmt.motion.crouch import _LEGS, CROUCH_SUFFIX, CrouchConfig, center_of_mass, crouch_drop, crouch_raw
 from rgmt.motion.formats.lafan_csv import write_lafan_csv
 from rgmt.motion.kinematics import lowest_foot_point
 from rgmt.motion.preprocess import default_fk
@@ -93,6 +93,24 @@ def test_joint_axes_give_the_jacobian():
         q2[:, j] += 1e-7
         numeric = (fk(rp, rq, q2)[0][:, foot] - pos[:, foot]) / 1e-7
         assert torch.allclose(torch.linalg.cross(axis[:, j], pos[:, foot] - anchor[:, j]), numeric, atol=1e-5)
+
+
+def test_restricted_kinematics_equal_the_full_tree_on_the_kept_bodies():
+    """The crouch solve walks only the pelvis and legs: those poses and joint axes must be the full
+    tree's, bit for bit, and the joints it reports are exactly the legs'."""
+    fk = default_fk()
+    legs = fk.restricted(g1.FOOT_BODIES)
+    assert len(legs.body_names) == 13 and legs.body_names[0] == fk.body_names[0]
+    assert sorted(legs.joint_ids) == sorted(j for leg in _LEGS for j in leg)
+    raw = next(r for r in bundled_motions() if r.name == "step_in_place")
+    rp, rq, q = raw.root_pos[:50], raw.root_quat[:50], raw.joint_pos[:50]
+    pos, quat = fk(rp, rq, q)
+    sub_pos, sub_quat = legs(rp, rq, q)
+    kept = [fk.body_names.index(b) for b in legs.body_names]
+    assert torch.equal(sub_pos, pos[:, kept]) and torch.equal(sub_quat, quat[:, kept])
+    anchor, axis = fk.joint_axes(pos, quat)
+    sub_anchor, sub_axis = legs.joint_axes(sub_pos, sub_quat)
+    assert torch.equal(sub_axis, axis[:, list(legs.joint_ids)]) and torch.equal(sub_anchor, anchor[:, list(legs.joint_ids)])
 
 
 def test_csv_round_trip_and_rate_check(tmp_path, steps):

@@ -83,7 +83,10 @@ def solve_feet(
     rad per joint, clamped to the joint limits.
     Returns the joints [T, 29] and what is left per foot [T, 2]: position error (m) and
     orientation error (rad)."""
+    fk = fk.restricted(g1.FOOT_BODIES)  # the pelvis and the legs: 13 of 30 bodies
     feet = [fk.body_names.index(f) for f in g1.FOOT_BODIES]
+    column = {j: i for i, j in enumerate(fk.joint_ids)}
+    legs = [[column[j] for j in joints] for joints in _LEGS]  # each leg's joints among joint_axes' columns
     lo = torch.as_tensor(g1.JOINT_RANGE[:, 0], dtype=joint_pos.dtype)
     hi = torch.as_tensor(g1.JOINT_RANGE[:, 1], dtype=joint_pos.dtype)
     q = joint_pos.clone()
@@ -98,8 +101,8 @@ def solve_feet(
         pos, quat, err = residual(q)
         anchor, axis = fk.joint_axes(pos, quat)
         for leg, joints in enumerate(_LEGS):
-            a = axis[:, joints]  # [T, 6 joints, 3]
-            lin = torch.linalg.cross(a, pos[:, feet[leg]].unsqueeze(1) - anchor[:, joints])
+            a = axis[:, legs[leg]]  # [T, 6 joints, 3]
+            lin = torch.linalg.cross(a, pos[:, feet[leg]].unsqueeze(1) - anchor[:, legs[leg]])
             jac = torch.cat([lin, a], dim=-1).transpose(-1, -2)  # [T, 6 errors, 6 joints]
             jt = jac.transpose(-1, -2)
             dq = torch.linalg.solve(jt @ jac + damping * eye, jt @ err[:, leg].unsqueeze(-1)).squeeze(-1)

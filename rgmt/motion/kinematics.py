@@ -7,6 +7,8 @@ test suite checks it against MuJoCo to 1e-9 m).
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 import torch
@@ -48,10 +50,35 @@ class ForwardKinematics:
                 raise ValueError(f"body {self.body_names[b - 1]!r}: only single hinge joints are supported")
             axes.append(model.jnt_axis[j] if n else np.zeros(3))
             anchors.append(model.jnt_pos[j] if n else np.zeros(3))
-        # the body each hinge turns, in qpos order (for joint_axes)
-        self._joint_body = [b for b, _ in sorted(((b, a) for b, a in enumerate(self._qadr) if a is not None), key=lambda x: x[1])]
         self._axis = torch.as_tensor(np.array(axes), dtype=dtype)
         self._anchor = torch.as_tensor(np.array(anchors), dtype=dtype)
+        self._index_joints()
+
+    def _index_joints(self) -> None:
+        # the body each hinge turns, in qpos order (for joint_axes), and those joints' qpos indices
+        turned = sorted(((a, b) for b, a in enumerate(self._qadr) if a is not None))
+        self._joint_body = [b for _, b in turned]
+        self.joint_ids = tuple(a for a, _ in turned)
+
+    def restricted(self, body_names) -> ForwardKinematics:
+        """The same kinematics for only ``body_names`` and the bodies between them and the root:
+        where a solve needs a few bodies (the crouch's feet need 13 of 30), walking fewer is faster.
+        ``joint_axes`` then covers the joints of those bodies, in the order of ``joint_ids``."""
+        keep = set()
+        for name in body_names:
+            b = self.body_names.index(name)
+            while b >= 0:
+                keep.add(b)
+                b = self._parent[b]
+        keep = sorted(keep)  # MuJoCo numbers a parent before its children
+        index = {b: i for i, b in enumerate(keep)}
+        sub = copy.copy(self)
+        sub.body_names = tuple(self.body_names[b] for b in keep)
+        sub._parent = [index[self._parent[b]] if self._parent[b] >= 0 else -1 for b in keep]
+        sub._qadr = [self._qadr[b] for b in keep]
+        sub._pos, sub._quat, sub._axis, sub._anchor = (x[keep] for x in (self._pos, self._quat, self._axis, self._anchor))
+        sub._index_joints()
+        return sub
 
     def __call__(self, root_pos: Tensor, root_quat: Tensor, joint_pos: Tensor) -> tuple[Tensor, Tensor]:
         """[..., 3], [..., 4] (wxyz), [..., 29] → body_pos [..., B, 3], body_quat [..., B, 4]."""
@@ -81,7 +108,7 @@ class ForwardKinematics:
         return torch.stack(xpos, dim=-2), torch.stack(xquat, dim=-2)
 
     def joint_axes(self, body_pos: Tensor, body_quat: Tensor) -> tuple[Tensor, Tensor]:
-        """World anchor [..., J, 3] and unit axis [..., J, 3] of every hinge joint (qpos order), from
+        """World anchor [..., J, 3] and unit axis [..., J, 3] of every hinge joint (``joint_ids``: qpos order), from
         the body poses :meth:`__call__` returned. A point ``p`` moved by joint ``j`` moves at
         ``axis × (p - anchor)`` per radian: an exact Jacobian from one forward pass."""
         bodies = self._joint_body
