@@ -76,6 +76,34 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 
 
+def test_stop_at_ends_early_with_the_schedules_of_the_full_length(tmp_path, capsys):
+    """``--run.stop_at 2`` of a 4-iteration run stops after 2 with the curriculum a 4-iteration run
+    has there (a smaller ``--run.iterations`` would anneal faster); resumed without it, the run
+    goes on to 4 exactly as if never stopped. A resume that changes ``--run.iterations`` says the
+    schedules stretch."""
+    from rgmt.training import run_recipe
+
+    defaults = recipe_defaults("train_full")
+    common = ("--run.evaluate", "false", "--run.checkpoint_every", "2")  # episodes restart at 2 in both (exact resume)
+    full = run_recipe(defaults, smoke_args(tmp_path / "full", "--run.iterations", "4", *common))
+    stopped = run_recipe(defaults, smoke_args(tmp_path / "stop", "--run.iterations", "4", "--run.stop_at", "2", *common))
+    short = run_recipe(defaults, smoke_args(tmp_path / "short", "--run.iterations", "2", *common))
+    assert (full["iterations"], stopped["iterations"], short["iterations"]) == (4, 2, 2)
+    hist = {k: json.loads((tmp_path / k / "history.json").read_text()) for k in ("full", "stop", "short")}
+    assist = {k: dict(map(tuple, h["curriculum/assist_scale"])) for k, h in hist.items()}
+    assert assist["stop"] == {i: assist["full"][i] for i in (1, 2)}
+    assert assist["short"][2] != assist["full"][2]  # the schedule a shorter run has: what stop_at avoids
+    capsys.readouterr()
+    run_recipe(defaults, ["--resume", str(tmp_path / "stop" / "checkpoints" / "last.pt"), "--run.stop_at", "0",
+                          "--run-dir", str(tmp_path / "on"), "--run.progress", "false", "--run.logger", "none"])
+    assert "stretches the schedules" not in capsys.readouterr().out
+    on = dict(map(tuple, json.loads((tmp_path / "on" / "history.json").read_text())["loss/objective"]))
+    assert on[4] == dict(map(tuple, hist["full"]["loss/objective"]))[4]
+    run_recipe(defaults, ["--resume", str(tmp_path / "short" / "checkpoints" / "last.pt"), "--run.iterations", "3",
+                          "--run-dir", str(tmp_path / "longer"), "--run.progress", "false", "--run.logger", "none"])
+    assert "--run.iterations 2 -> 3 stretches the schedules" in capsys.readouterr().out
+
+
 def _source_run(tmp_path):
     """A 2-iteration smoke run to start others from: (the args it used, its last checkpoint's path, the checkpoint)."""
     from rgmt.training.checkpoint import load_checkpoint

@@ -36,7 +36,10 @@ class RunConfig:
     env_device: str = ""  # the simulator's, env's and transforms' ("" = device); cpu + device cuda = CPU sim, GPU learner
     seed: int = 0  # under torchrun each rank uses seed + rank
     num_envs: int = 128  # per process (per rank under torchrun)
-    iterations: int = 300
+    iterations: int = 300  # the length every schedule (assist, recovery ramp, KL anneal) is measured against
+    # end after this iteration (0 = at ``iterations``), with a checkpoint, the schedules still measured
+    # against ``iterations``: a stage stopped early keeps the curriculum it would have had
+    stop_at: int = 0
     checkpoint_every: int = 50
     logger: str = "wandb"  # wandb | csv | none
     wandb_mode: str = "offline"  # offline needs no account; "online" to sync
@@ -321,9 +324,11 @@ def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str
     return cfg, ns
 
 
-# What a resumed run may change: how long it runs and what it writes, never what it learns.
+# What a resumed run may change: how long it runs and what it writes. Only ``run.iterations`` also
+# reaches what it learns: the schedules are measured against it (the trainer says so when it changes);
+# ``run.stop_at`` ends a run early without that.
 RESUMABLE_FIELDS = (
-    "run.iterations", "run.checkpoint_every", "run.logger", "run.wandb_mode", "run.wandb_project", "run.progress",
+    "run.iterations", "run.stop_at", "run.checkpoint_every", "run.logger", "run.wandb_mode", "run.wandb_project", "run.progress",
     "run.evaluate", "run.eval_seeds", "run.eval_segment_s", "run.eval_max_segments_per_clip", "run.torch_threads",
     "run.dist_timeout_s",
     "env.num_threads",  # MuJoCo's batch steps each world alone: any thread count gives the same states (tests/test_sim_batch.py)

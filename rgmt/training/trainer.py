@@ -57,17 +57,26 @@ class Trainer:
             raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released or averaged "
                              "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
                              "and --run.init_from, and cannot be resumed")
+        schedule_note = ""
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
+            saved_iterations = cfg.run.iterations
             apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)
+            if cfg.run.iterations != saved_iterations:
+                schedule_note = (f"  note: --run.iterations {saved_iterations} -> {cfg.run.iterations} stretches the schedules "
+                                 f"(fall-recovery assist, recovery ramp, KL anneal) over the new length from here on; "
+                                 f"--run.stop_at ends a run early and keeps them")
         if run_dir:
             cfg.run.run_dir = str(run_dir)  # e.g. resume into another folder
         self.cfg = cfg
         run = cfg.run
+        if run.stop_at < 0:
+            raise ValueError(f"--run.stop_at must be >= 0 (0: run to --run.iterations), got {run.stop_at}")
         if run.torch_threads > 0:
             torch.set_num_threads(run.torch_threads)
         self.dist = setup_distributed(run.device.split(":")[0], run.dist_timeout_s)
         self.quiet = quiet or not self.dist.is_main
+        self._schedule_note = schedule_note
         if ckpt is not None and int(ckpt.get("world_size", 1)) != self.dist.world_size:
             raise ValueError(f"{resume}: the run was saved by {ckpt.get('world_size', 1)} process(es) and resumes with "
                              f"{self.dist.world_size}; resume with the same torchrun --nproc_per_node x --nnodes")
@@ -276,16 +285,19 @@ class Trainer:
     def train(self) -> dict:
         cfg = self.cfg
         total = cfg.run.iterations
+        end = min(total, cfg.run.stop_at) if cfg.run.stop_at > 0 else total
         counts = parameter_counts(self.actor, self.critic)
         ranks = f" per rank × {self.dist.world_size} ranks" if self.dist.enabled else ""
+        stopping = f" (stopping at {end})" if end < total else ""
         self._print(f"rgmt training → {self.run_dir}\n  {self.library}\n  {self.cfg.run.num_envs} envs × {cfg.ppo.steps_per_env} steps"
-                    f" per iteration{ranks}, {total} iterations, learner {self.device}, env {self.env_device}\n  parameters: {counts}")
-        bar = tqdm(total=total, initial=self.iteration, desc="train", unit="it", disable=not cfg.run.progress or self.quiet)
+                    f" per iteration{ranks}, {total} iterations{stopping}, learner {self.device}, env {self.env_device}\n"
+                    f"  parameters: {counts}" + (f"\n{self._schedule_note}" if self._schedule_note else ""))
+        bar = tqdm(total=end, initial=self.iteration, desc="train", unit="it", disable=not cfg.run.progress or self.quiet)
         collector_iter = iter(self.collector)
         interrupted = False
         stop = StopRequest(multi_rank=self.dist.enabled).__enter__()
         try:
-            while self.iteration < total:
+            while self.iteration < end:
                 progress = self.iteration / max(1, total)
                 scalars = self.curriculum.update(progress, self.base_env)
                 scalars["ppo/target_kl"] = self.lr_schedule.set_progress(progress)
@@ -309,7 +321,7 @@ class Trainer:
                     interrupted = True
                     self._print(f"\n{stop.signal_name}: stopping after iteration {self.iteration}, writing a final checkpoint")
                     break
-                if self.iteration % cfg.run.checkpoint_every == 0 and self.iteration < total:
+                if self.iteration % cfg.run.checkpoint_every == 0 and self.iteration < end:
                     self.save()
                     self._restart_episodes(self.iteration)
         except KeyboardInterrupt:
