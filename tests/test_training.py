@@ -304,6 +304,29 @@ def test_help_lists_every_field(capsys):
         assert flag in out, flag
 
 
+def _help(capsys, *argv) -> str:
+    with pytest.raises(SystemExit):
+        parse_config([*argv, "--help"], recipe_defaults("train_full"))
+    return " ".join(capsys.readouterr().out.split())  # argparse wraps lines: compare words
+
+
+def test_help_says_what_each_field_is_for_with_the_presets_defaults(capsys):
+    """A flag's help is the comment beside its field in the config source, with the default the
+    preset given would use (once, not argparse's None)."""
+    from rgmt.training.config import RunConfig, field_comments
+
+    notes = field_comments(RunConfig)
+    assert notes["stop_at"].startswith("end after this iteration") and "iterations" in notes
+    assert "checkpoint_every" not in notes  # no comment, no invented help
+    out = _help(capsys)
+    assert f"--run.stop_at VALUE {notes['stop_at']} (default: 0)" in out
+    assert "--ppo.target_kl VALUE (default: 0.05)" in out  # the cpu preset's, not PPOConfig's 0.01
+    assert "--run.iterations VALUE" in out and "(default: 280)" in out
+    assert "checkpoints in DIR/checkpoints/) --device" in out  # no "(default: None)" after it
+    corpus = _help(capsys, "--preset", "corpus_cpu")
+    assert f"{notes['iterations']} (default: 8000)" in corpus
+
+
 def test_corpus_preset_is_the_cpu_preset_plus_heading_budget_and_checkpoints():
     """``corpus_cpu`` changes exactly what its docstring names; everything else is the cpu preset."""
     from rgmt.training.config import PRESETS, TrainConfig

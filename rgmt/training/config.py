@@ -9,8 +9,14 @@ run folder and in every checkpoint, and ``TrainConfig.from_dict`` rebuilds it fo
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import functools
+import inspect
+import io
 import json
+import textwrap
+import tokenize
 import types
 import typing
 from dataclasses import dataclass, field
@@ -231,16 +237,60 @@ def _optional_sequence(tp) -> Any:
     return None
 
 
+@functools.lru_cache(maxsize=None)
+def field_comments(cls) -> dict[str, str]:
+    """The comments written beside each field of a config dataclass (the lines just above it and
+    the rest of its line), so ``--help`` says what a flag is for where the source says it.
+    Empty where the source cannot be read (a frozen install)."""
+    try:
+        lines, _ = inspect.getsourcelines(cls)
+    except (OSError, TypeError):
+        return {}
+    source = textwrap.dedent("".join(lines))
+    comments: dict[int, str] = {}
+    code_lines: set[int] = set()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string.lstrip("#").strip()
+        elif tok.type not in (tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT, tokenize.ENDMARKER):
+            code_lines.add(tok.start[0])
+    out = {}
+    for node in ast.parse(source).body[0].body:
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        above, line = [], node.lineno - 1
+        while line in comments and line not in code_lines:  # a comment block right above the field
+            above.insert(0, comments[line])
+            line -= 1
+        beside = [comments[i] for i in range(node.lineno, node.end_lineno + 1) if i in comments]
+        text = " ".join(above + beside)
+        if text:
+            out[node.target.id] = text
+    return out
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Each default shown once: the config flags name the config's value (argparse's is None, which
+    means "not given" and is not shown)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        return text if "(default:" in text or action.default is None else super()._get_help_string(action)
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str = "") -> None:
-    """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``.
+    """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``, its help the
+    field's comment and its default the config's value.
 
     A sequence field takes its values after the flag; one that may be None also takes ``none``."""
+    notes = field_comments(type(cfg))
     for name, tp, _ in _fields(type(cfg)):
         value = getattr(cfg, name)
         path = f"{prefix}{name}"
         if _is_dataclass_type(tp):
             add_config_arguments(parser, value, prefix=path + ".")
             continue
+        note = notes.get(name, "").replace("%", "%%")  # argparse formats help with %
         optional = _optional_sequence(tp)
         origin = get_origin(optional or tp)
         if origin in (tuple, list):
@@ -248,10 +298,10 @@ def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str 
             parse = _scalar_parser(elem | None) if optional else _scalar_parser(elem)
             shown = "none" if value is None else " ".join(map(str, value)) or "none"
             parser.add_argument(f"--{path}", nargs="*", type=parse, default=None,
-                                metavar=elem.__name__.upper(), help=f"(default: {shown})")
+                                metavar=elem.__name__.upper(), help=f"{note} (default: {shown})".lstrip())
         else:
             parser.add_argument(f"--{path}", type=_scalar_parser(tp), default=None, metavar="VALUE",
-                                help=f"(default: {value})")
+                                help=f"{note} (default: {value})".lstrip())
 
 
 def apply_overrides(cfg: Any, namespace: argparse.Namespace, prefix: str = "") -> list[str]:
@@ -293,7 +343,8 @@ def _from_dict(cls, data: dict):
 
 
 def build_parser(description: str, defaults: TrainConfig) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """The recipe's parser; ``defaults`` is the config its ``--help`` shows (recipe and preset applied)."""
+    p = argparse.ArgumentParser(description=description, formatter_class=HelpFormatter)
     p.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="group of defaults applied before the flags")
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH",
                    help="motion files or folders (any supported format) or a saved library .pt; default: bundled clips")
@@ -306,12 +357,15 @@ def build_parser(description: str, defaults: TrainConfig) -> argparse.ArgumentPa
 
 
 def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str = "") -> tuple[TrainConfig, argparse.Namespace]:
-    """Recipe defaults → preset → flags. Returns the resolved config and the parsed namespace."""
-    parser = build_parser(description, defaults)
-    ns = parser.parse_args(argv)
+    """Recipe defaults → preset → flags. Returns the resolved config and the parsed namespace.
+    ``--help`` shows the defaults of the preset given (``cpu`` when none is)."""
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    preset = first.parse_known_args(argv)[0].preset
     cfg = TrainConfig.from_dict(defaults.to_dict())
-    PRESETS[ns.preset](cfg)
+    PRESETS[preset](cfg)
     _reapply_recipe_choices(cfg, defaults)
+    ns = build_parser(description, cfg).parse_args(argv)
     ns.overridden = apply_overrides(cfg, ns)
     if ns.motions is not None:
         cfg.run.motions = tuple(ns.motions)
