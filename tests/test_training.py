@@ -1,5 +1,6 @@
 """Training: recipes run end to end, exact resume, adaptive lr, curriculum, config overrides."""
 
+import dataclasses
 import json
 
 import pytest
@@ -315,9 +316,17 @@ def test_help_says_what_each_field_is_for_with_the_presets_defaults(capsys):
     preset given would use (once, not argparse's None)."""
     from rgmt.training.config import RunConfig, field_comments
 
+    @dataclasses.dataclass
+    class Example:
+        # above,
+        # two lines
+        a: int = 1  # and beside
+        b: float = 0.5
+        c: str = "#"  # a '#' in the value is not a comment
+
+    assert field_comments(Example) == {"a": "above, two lines and beside", "c": "a '#' in the value is not a comment"}
     notes = field_comments(RunConfig)
     assert notes["stop_at"].startswith("end after this iteration") and "iterations" in notes
-    assert "checkpoint_every" not in notes  # no comment, no invented help
     out = _help(capsys)
     assert f"--run.stop_at VALUE {notes['stop_at']} (default: 0)" in out
     assert "--ppo.target_kl VALUE (default: 0.05)" in out  # the cpu preset's, not PPOConfig's 0.01
