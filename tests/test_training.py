@@ -105,6 +105,44 @@ def test_stop_at_ends_early_with_the_schedules_of_the_full_length(tmp_path, caps
     assert "--run.iterations 2 -> 3 stretches the schedules" in capsys.readouterr().out
 
 
+def test_lineage_recipe_chains_its_stages_and_picks_up_where_it_stopped(tmp_path, monkeypatch, capsys):
+    """``recipes/train_lineage.py`` at smoke scale: each stage starts from the last one's final
+    checkpoint (or its mean), with the schedules of its full length; a second call trains
+    nothing; a stage stopped midway is resumed from its ``last.pt``."""
+    import shutil
+
+    from rgmt.training.checkpoint import load_checkpoint
+
+    lineage = load_script(RECIPES / "train_lineage.py", "train_lineage")
+    Stage = lineage.Stage
+    monkeypatch.setattr(lineage, "STAGES", (
+        Stage("one", 4, stop_at=2),
+        Stage("two", 3, flags=("--ppo.entropy_coeff", "0.001"), average=(2, 3)),
+        Stage("three", 2, flags=("--ppo.lr", "0.0002")),
+    ))
+    monkeypatch.setattr(lineage, "PRESET", "smoke")
+    argv = ["--root", str(tmp_path), "--", "--run.logger", "none", "--run.progress", "false", "--run.evaluate", "false",
+            "--run.checkpoint_every", "1"]
+    assert lineage.main(argv) == 0
+    cfg = {k: load_checkpoint(tmp_path / k / "checkpoints" / "last.pt")["config"] for k in ("one", "two", "three")}
+    assert cfg["one"]["run"]["iterations"] == 4 and cfg["one"]["run"]["stop_at"] == 2
+    assert load_checkpoint(tmp_path / "one" / "checkpoints" / "last.pt")["iteration"] == 2
+    assert cfg["two"]["run"]["init_from"] == str(tmp_path / "one" / "checkpoints" / "iter_000002.pt")
+    assert cfg["two"]["ppo"]["entropy_coeff"] == 0.001 and cfg["three"]["ppo"]["lr"] == 0.0002
+    assert cfg["three"]["run"]["init_from"] == str(tmp_path / "two" / "avg_2_3.pt")
+    assert load_checkpoint(tmp_path / "two" / "avg_2_3.pt")["averaged"]["iterations"] == [2, 3]
+    capsys.readouterr()
+    assert lineage.main(argv) == 0  # everything there: nothing trains
+    assert capsys.readouterr().out.count(": done (") == 3
+    ckpts = tmp_path / "three" / "checkpoints"
+    (ckpts / "iter_000002.pt").unlink()  # as if stopped after its first iteration
+    shutil.copy(ckpts / "iter_000001.pt", ckpts / "last.pt")
+    assert lineage.main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"--resume {ckpts / 'last.pt'} --run.logger none --run.progress false --run.evaluate false --run.checkpoint_every 1" in out
+    assert load_checkpoint(ckpts / "iter_000002.pt")["iteration"] == 2
+
+
 def _source_run(tmp_path):
     """A 2-iteration smoke run to start others from: (the args it used, its last checkpoint's path, the checkpoint)."""
     from rgmt.training.checkpoint import load_checkpoint
