@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 
 import pytest
 import torch
@@ -141,6 +142,20 @@ def test_lineage_recipe_chains_its_stages_and_picks_up_where_it_stopped(tmp_path
     out = capsys.readouterr().out
     assert f"--resume {ckpts / 'last.pt'} --run.logger none --run.progress false --run.evaluate false --run.checkpoint_every 1" in out
     assert load_checkpoint(ckpts / "iter_000002.pt")["iteration"] == 2
+
+
+def test_a_second_trainer_on_a_busy_run_folder_fails_naming_the_first(tmp_path):
+    """While a process trains into a run folder (here: holds its lock), another one training into
+    it stops at once with an error naming the holder, and writes no checkpoint; once the first is
+    done, the folder trains again."""
+    from rgmt.training.runlock import RunFolderBusy, run_lock
+
+    cfg, _ = parse_config(smoke_args(tmp_path, "--run.iterations", "1", "--run.evaluate", "false"), recipe_defaults("train_full"))
+    with run_lock(tmp_path):
+        with pytest.raises(RunFolderBusy, match=f"pid {os.getpid()}"):
+            Trainer(cfg, quiet=True).train()
+        assert not (tmp_path / "checkpoints" / "last.pt").exists()
+    assert Trainer(cfg, quiet=True).train()["iterations"] == 1
 
 
 def _source_run(tmp_path):

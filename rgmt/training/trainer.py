@@ -38,6 +38,7 @@ from rgmt.training.distributed import setup as setup_distributed
 from rgmt.training.environment import make_env
 from rgmt.training.logging import History, make_logger, plot_learning_curves
 from rgmt.training.placement import CrossDevicePolicy, resolve_placement, to_learner
+from rgmt.training.runlock import run_lock
 from rgmt.transforms import seed_transforms
 
 
@@ -283,6 +284,12 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
     def train(self) -> dict:
+        """Train to ``run.iterations`` (or ``run.stop_at``), checkpointing; returns the run's summary.
+        One process at a time per run folder (:mod:`rgmt.training.runlock`)."""
+        with run_lock(self.run_dir, enabled=self.dist.is_main):
+            return self._train()
+
+    def _train(self) -> dict:
         cfg = self.cfg
         total = cfg.run.iterations
         end = min(total, cfg.run.stop_at) if cfg.run.stop_at > 0 else total
