@@ -381,12 +381,14 @@ def test_help_says_what_each_field_is_for_with_the_presets_defaults(capsys):
     notes = field_comments(RunConfig)
     assert notes["stop_at"].startswith("end after this iteration") and "iterations" in notes
     out = _help(capsys)
-    assert f"--run.stop_at VALUE {notes['stop_at']} (default: 0)" in out
+    assert "--run.stop_at VALUE end after this iteration (0 = at iterations), with a checkpoint" in out  # markup read plainly
+    assert "--env.reward.*: BeyondMimic's dense tracking reward" in out  # one group per section, its docstring
+    assert "--env.*: Everything G1TrackingEnv is built from" in out
     assert "--ppo.target_kl VALUE (default: 0.05)" in out  # the cpu preset's, not PPOConfig's 0.01
     assert "--run.iterations VALUE" in out and "(default: 280)" in out
     assert "checkpoints in DIR/checkpoints/) --device" in out  # no "(default: None)" after it
     corpus = _help(capsys, "--preset", "corpus_cpu")
-    assert f"{notes['iterations']} (default: 8000)" in corpus
+    assert "is measured against (default: 8000)" in corpus
 
 
 def test_corpus_preset_is_the_cpu_preset_plus_heading_budget_and_checkpoints():

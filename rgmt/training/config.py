@@ -15,6 +15,7 @@ import functools
 import inspect
 import io
 import json
+import re
 import textwrap
 import tokenize
 import types
@@ -278,29 +279,46 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return text if "(default:" in text or action.default is None else super()._get_help_string(action)
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str = "") -> None:
+def _plain(text: str) -> str:
+    """Source markup read in a terminal: ``:class:`~a.B``` -> B, ````x```` -> x, on one line."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", lambda m: m.group(1).rsplit(".", 1)[-1] if "~" in m.group(0) else m.group(1), text)
+    return " ".join(text.replace("``", "").split())
+
+
+def _summary(cls) -> str:
+    """The first paragraph of a config class's docstring ("" for the one dataclass writes)."""
+    doc = inspect.getdoc(cls) or ""
+    if doc.startswith(cls.__name__ + "("):  # the signature dataclass writes where there is no docstring
+        return ""
+    return _plain(doc.split("\n\n")[0])
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, cfg: Any, prefix: str = "", group=None) -> None:
     """One ``--path.to.field`` flag per leaf field of the dataclass instance ``cfg``, its help the
-    field's comment and its default the config's value.
+    field's comment and its default the config's value; in ``--help`` one group per section,
+    described by its class's docstring.
 
     A sequence field takes its values after the flag; one that may be None also takes ``none``."""
     notes = field_comments(type(cfg))
+    target = group or parser
     for name, tp, _ in _fields(type(cfg)):
         value = getattr(cfg, name)
         path = f"{prefix}{name}"
         if _is_dataclass_type(tp):
-            add_config_arguments(parser, value, prefix=path + ".")
+            section = parser.add_argument_group(f"--{path}.*", _summary(tp).replace("%", "%%") or None)
+            add_config_arguments(parser, value, prefix=path + ".", group=section)
             continue
-        note = notes.get(name, "").replace("%", "%%")  # argparse formats help with %
+        note = _plain(notes.get(name, "")).replace("%", "%%")  # argparse formats help with %
         optional = _optional_sequence(tp)
         origin = get_origin(optional or tp)
         if origin in (tuple, list):
             elem = get_args(optional or tp)[0] if get_args(optional or tp) else str
             parse = _scalar_parser(elem | None) if optional else _scalar_parser(elem)
             shown = "none" if value is None else " ".join(map(str, value)) or "none"
-            parser.add_argument(f"--{path}", nargs="*", type=parse, default=None,
+            target.add_argument(f"--{path}", nargs="*", type=parse, default=None,
                                 metavar=elem.__name__.upper(), help=f"{note} (default: {shown})".lstrip())
         else:
-            parser.add_argument(f"--{path}", type=_scalar_parser(tp), default=None, metavar="VALUE",
+            target.add_argument(f"--{path}", type=_scalar_parser(tp), default=None, metavar="VALUE",
                                 help=f"{note} (default: {value})".lstrip())
 
 
