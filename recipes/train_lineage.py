@@ -78,7 +78,8 @@ def stage_argv(root: Path, index: int, motions: list[str], extra: list[str]) -> 
             if extra[i].removeprefix("--") in RESUMABLE_FIELDS:
                 keep += extra[i:j]
             i = j
-        return ["--resume", str(last), *keep]
+        # the stage's own length and end, whatever the run was started with (the same values: no change)
+        return ["--resume", str(last), "--run.iterations", str(stage.iterations), "--run.stop_at", str(stage.stop_at), *keep]
     argv = ["--preset", PRESET, "--run-dir", str(root / stage.name), "--run.iterations", str(stage.iterations),
             "--run.stop_at", str(stage.stop_at), *stage.flags]
     if motions:

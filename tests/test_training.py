@@ -140,7 +140,9 @@ def test_lineage_recipe_chains_its_stages_and_picks_up_where_it_stopped(tmp_path
     shutil.copy(ckpts / "iter_000001.pt", ckpts / "last.pt")
     assert lineage.main(argv) == 0
     out = capsys.readouterr().out
-    assert f"--resume {ckpts / 'last.pt'} --run.logger none --run.progress false --run.evaluate false --run.checkpoint_every 1" in out
+    assert (f"--resume {ckpts / 'last.pt'} --run.iterations 2 --run.stop_at 0 --run.logger none --run.progress false "
+            "--run.evaluate false --run.checkpoint_every 1") in out
+    assert "stretches the schedules" not in out
     assert load_checkpoint(ckpts / "iter_000002.pt")["iteration"] == 2
 
 
