@@ -99,11 +99,26 @@ def test_parity_with_the_c_backend_on_a_standing_and_a_dynamic_clip(bundled):
     ref.close()
 
 
+def _standing(n: int) -> torch.Tensor:
+    """qpos [n, 36] of the G1 standing at its default joints."""
+    return torch.tensor(np.concatenate([[0, 0, 0.756, 1, 0, 0, 0], g1.DEFAULT_JOINT_POS]), dtype=torch.float32).repeat(n, 1)
+
+
+def _assert_same_after_steps(a, b, fields) -> None:
+    """Equal states after the same steps: bit for bit on Warp's CPU device; on CUDA to 1e-3, as
+    contact ordering from atomics may differ between launches."""
+    for k in fields:
+        if DEVICE.type == "cpu":
+            assert torch.equal(getattr(a, k), getattr(b, k)), k
+        else:
+            torch.testing.assert_close(getattr(a, k), getattr(b, k), atol=1e-3, rtol=1e-3)
+
+
 def test_graph_replay_matches_plain_calls_through_steps_and_resets():
     """The captured path (CUDA graph, or Warp's CPU graph here) against the same calls made plainly."""
     model = g1.load_model()
     sims = [make_sim_backend("warp", model, 3, decimation=4, device=DEVICE, options={"graph": g}) for g in (True, False)]
-    q = torch.tensor(np.concatenate([[0, 0, 0.756, 1, 0, 0, 0], g1.DEFAULT_JOINT_POS]), dtype=torch.float32).repeat(3, 1)
+    q = _standing(3)
     gen = torch.Generator().manual_seed(0)
     for s in sims:
         s.set_state(torch.arange(3), q, torch.zeros(3, 35))
@@ -116,11 +131,7 @@ def test_graph_replay_matches_plain_calls_through_steps_and_resets():
             s.step(ctrl.to(DEVICE))
     a, b = sims[0].state, sims[1].state
     assert sims[0]._graphs and not sims[1]._graphs
-    for k in ("qpos", "qvel", "body_pos_w", "contact_force"):
-        if DEVICE.type == "cpu":
-            assert torch.equal(getattr(a, k), getattr(b, k)), k
-        else:  # contact ordering from atomics may differ between launches
-            torch.testing.assert_close(getattr(a, k), getattr(b, k), atol=1e-3, rtol=1e-3)
+    _assert_same_after_steps(a, b, ("qpos", "qvel", "body_pos_w", "contact_force"))
     for s in sims:
         s.close()
 
@@ -130,7 +141,7 @@ def test_push_is_a_masked_set_state_bit_for_bit():
     ``set_state`` of the pushed rows with ``reset=False``, kinematics of the others kept."""
     model = g1.load_model()
     sims = [make_sim_backend("warp", model, 3, decimation=4, device=DEVICE) for _ in range(2)]
-    q = torch.tensor(np.concatenate([[0, 0, 0.756, 1, 0, 0, 0], g1.DEFAULT_JOINT_POS]), dtype=torch.float32).repeat(3, 1)
+    q = _standing(3)
     ctrl = (q[:, 7:] + 0.2 * torch.randn(3, 29, generator=torch.Generator().manual_seed(0))).to(DEVICE)
     for s in sims:
         s.set_state(torch.arange(3), q, torch.zeros(3, 35))
@@ -146,11 +157,7 @@ def test_push_is_a_masked_set_state_bit_for_bit():
     for s in sims:
         s.step(ctrl)
     a, b = sims[0].state, sims[1].state
-    for k in ("qpos", "qvel", "body_pos_w"):
-        if DEVICE.type == "cpu":
-            assert torch.equal(getattr(a, k), getattr(b, k)), k
-        else:  # contact ordering from atomics may differ between launches
-            torch.testing.assert_close(getattr(a, k), getattr(b, k), atol=1e-3, rtol=1e-3)
+    _assert_same_after_steps(a, b, ("qpos", "qvel", "body_pos_w"))
     for s in sims:
         s.close()
 
@@ -289,7 +296,7 @@ def test_exact_recovery_mode_settles_like_the_c_backend(stand_library):
 def test_buffer_overflow_is_reported_with_the_setting_to_raise():
     model = g1.load_model()
     sim = make_sim_backend("warp", model, 2, decimation=4, device=DEVICE, options={"nconmax": 4, "njmax": 320, "overflow_check_interval": 1})
-    q = torch.tensor(np.concatenate([[0, 0, 0.756, 1, 0, 0, 0], g1.DEFAULT_JOINT_POS]), dtype=torch.float32).repeat(2, 1)
+    q = _standing(2)
     sim.set_state(torch.arange(2), q, torch.zeros(2, 35))  # standing 1 mm deep: 28 foot contacts each
     with pytest.warns(RuntimeWarning, match="nconmax"):
         bad = sim.step(q[:, 7:].to(DEVICE))

@@ -100,9 +100,9 @@ def solve_feet(
     for _ in range(iterations):
         pos, quat, err = residual(q)
         anchor, axis = fk.joint_axes(pos, quat)
-        for leg, joints in enumerate(_LEGS):
-            a = axis[:, legs[leg]]  # [T, 6 joints, 3]
-            lin = torch.linalg.cross(a, pos[:, feet[leg]].unsqueeze(1) - anchor[:, legs[leg]])
+        for leg, (foot, joints, cols) in enumerate(zip(feet, _LEGS, legs)):
+            a = axis[:, cols]  # [T, 6 joints, 3]
+            lin = torch.linalg.cross(a, pos[:, foot].unsqueeze(1) - anchor[:, cols])
             jac = torch.cat([lin, a], dim=-1).transpose(-1, -2)  # [T, 6 errors, 6 joints]
             jt = jac.transpose(-1, -2)
             dq = torch.linalg.solve(jt @ jac + damping * eye, jt @ err[:, leg].unsqueeze(-1)).squeeze(-1)

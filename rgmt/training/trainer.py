@@ -58,15 +58,15 @@ class Trainer:
             raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released or averaged "
                              "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
                              "and --run.init_from, and cannot be resumed")
-        schedule_note = ""
+        self._schedule_note = ""
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
             saved_iterations = cfg.run.iterations
             apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)
             if cfg.run.iterations != saved_iterations:
-                schedule_note = (f"  note: --run.iterations {saved_iterations} -> {cfg.run.iterations} stretches the schedules "
-                                 f"(fall-recovery assist, recovery ramp, KL anneal) over the new length from here on; "
-                                 f"--run.stop_at ends a run early and keeps them")
+                self._schedule_note = (f"  note: --run.iterations {saved_iterations} -> {cfg.run.iterations} stretches the "
+                                       f"schedules (fall-recovery assist, recovery ramp, KL anneal) over the new length from "
+                                       f"here on; --run.stop_at ends a run early and keeps them")
         if run_dir:
             cfg.run.run_dir = str(run_dir)  # e.g. resume into another folder
         self.cfg = cfg
@@ -77,7 +77,6 @@ class Trainer:
             torch.set_num_threads(run.torch_threads)
         self.dist = setup_distributed(run.device.split(":")[0], run.dist_timeout_s)
         self.quiet = quiet or not self.dist.is_main
-        self._schedule_note = schedule_note
         if ckpt is not None and int(ckpt.get("world_size", 1)) != self.dist.world_size:
             raise ValueError(f"{resume}: the run was saved by {ckpt.get('world_size', 1)} process(es) and resumes with "
                              f"{self.dist.world_size}; resume with the same torchrun --nproc_per_node x --nnodes")

@@ -290,12 +290,18 @@ class MujocoWarpBackend:
                 v[k][ids] = 0
             v["time"][ids] = CLOCK_EPOCH
             self._overflow_bits[ids] = 0
+        rows = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        rows[ids] = True
+        self._update_kinematics(rows)
+
+    def _update_kinematics(self, rows: Tensor) -> None:
+        """Kinematics of the rows where ``rows`` [N] (just written); the others' body state is kept
+        bit for bit (it belongs to the state before their last step)."""
+        v = self.v
         keep = {k: v[k].clone() for k in ("xpos", "xquat", "cvel", "subtree_com")}
         self._launch(self._kinematics, key=("kinematics",))
         for k, old in keep.items():
-            new = v[k][ids]
-            v[k].copy_(old)
-            v[k][ids] = new
+            v[k].copy_(torch.where(rows.reshape(-1, *([1] * (old.dim() - 1))), v[k], old))
         self._state = None
 
     def push(self, mask: Tensor, dqvel: Tensor) -> None:
@@ -304,11 +310,7 @@ class MujocoWarpBackend:
         v = self.v
         m = mask.to(self.device).reshape(-1)
         v["qvel"].copy_(torch.where(m[:, None], v["qvel"] + dqvel.to(self.device, torch.float32), v["qvel"]))
-        keep = {k: v[k].clone() for k in ("xpos", "xquat", "cvel", "subtree_com")}
-        self._launch(self._kinematics, key=("kinematics",))
-        for k, old in keep.items():
-            v[k].copy_(torch.where(m.reshape(-1, *([1] * (old.dim() - 1))), v[k], old))
-        self._state = None
+        self._update_kinematics(m)
 
     def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None:
         ids = env_ids.to(self.device).long().reshape(-1)
