@@ -41,7 +41,9 @@ def main(argv=None) -> int:
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled clips)")
     p.add_argument("--manifest", default=None, help='subsets as JSON {"subset": ["file/clip name or glob", ...]}; default: by folder')
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seeds", type=int, default=3, help="rollouts per segment (noise seeds 0..n-1)")
+    p.add_argument("--seeds", type=int, default=3, help="rollouts per segment (noise seeds FIRST..FIRST+n-1)")
+    p.add_argument("--first-seed", type=int, default=0, metavar="FIRST",
+                   help="the first noise seed: fresh seeds score a checkpoint that was chosen on seeds 0..n-1")
     p.add_argument("--segment-s", type=float, default=10.0, help="long clips are split into segments of at most this length")
     p.add_argument("--max-segments-per-clip", type=int, default=None, help="evaluate only the first N segments of each clip")
     p.add_argument("--obs-noise", type=float, default=None, help="observation noise level (default: the policy's training level)")
@@ -69,7 +71,7 @@ def main(argv=None) -> int:
         policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy, device=args.device, library=library)
     if args.sim:
         policies = [dataclasses.replace(pol, env_config=dataclasses.replace(pol.env_config, sim=args.sim)) for pol in policies]
-    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), observation_noise_level=args.obs_noise,
+    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(args.first_seed, args.first_seed + max(1, args.seeds))), observation_noise_level=args.obs_noise,
                            command_noise_level=args.cmd_noise, max_envs=args.max_envs,
                            max_segments_per_clip=args.max_segments_per_clip, progress=not args.quiet)
     out = Path(args.out)

@@ -87,3 +87,43 @@ def test_averaging_refuses_what_is_not_one_policy(smoke_checkpoint, smoke_checkp
     torch.save(wider, tmp_path / "wider.pt")
     with pytest.raises(ValueError, match="other model config"):
         average_checkpoints([first, tmp_path / "wider.pt"])
+
+
+def test_best_window_is_the_best_mean_of_evenly_spaced_checkpoints():
+    from rgmt.training.averaging import best_window
+
+    def curve(pairs):
+        return [{"iteration": it, "success": s} for it, s in pairs]
+
+    rows = curve([(100, 0.1), (200, 0.9), (300, 0.2), (400, 0.6), (500, 0.6), (600, 0.5)])
+    assert best_window(rows, 2) == [400, 500]  # 0.6 beats 0.55 and 0.5; one high checkpoint is not a window
+    assert best_window(rows, 3) == [400, 500, 600]  # 0.567 against 0.4, 0.567: of equal means the later
+    assert best_window(list(reversed(rows)), 2) == [400, 500]  # rows in any order
+    # a window across a missing checkpoint is not consecutive, nor one with an unmeasured row
+    gap = curve([(100, 0.5), (200, 0.5), (400, 1.0), (500, 1.0), (600, float("nan")), (700, 1.0)])
+    assert best_window(gap, 2) == [400, 500]
+    with pytest.raises(ValueError, match="no 3 evenly spaced"):
+        best_window(gap, 3)
+    with pytest.raises(ValueError, match="at least two"):
+        best_window(rows, 1)
+
+
+def test_average_recipe_chooses_its_window_on_the_validation_curve(smoke_checkpoint, tmp_path):
+    from rgmt.training.averaging import average_checkpoints
+
+    run = smoke_checkpoint.parent.parent
+    curve = tmp_path / "curve.csv"
+    curve.write_text("iteration,samples,success,upright_success\n1,10,0.5,\n2,20,0.25,\n")
+    recipe = load_script(RECIPES / "average_checkpoints.py", "recipe_average_checkpoints")
+    out = tmp_path / "avg.pt"
+    assert recipe.main(["--best-window", "2", "--run", str(run), "--curve", str(curve), "--out", str(out)]) == 0
+    avg = torch.load(out, weights_only=False)
+    want = average_checkpoints([run / "checkpoints" / "iter_000001.pt", run / "checkpoints" / "iter_000002.pt"])
+    assert avg["averaged"]["iterations"] == [1, 2]
+    assert all(torch.equal(avg["actor"][k], v) for k, v in want["actor"].items())
+    for bad in (["--best-window", "3", "--run", str(run), "--curve", str(curve)],  # longer than the curve
+                ["--best-window", "2", "--run", str(run)],  # the run has no curve of its own
+                ["--best-window", "2", "--curve", str(curve)],  # no run to take checkpoints from
+                [str(run / "checkpoints" / "iter_000001.pt"), str(run / "checkpoints" / "iter_000002.pt")]):  # no --out
+        with pytest.raises(SystemExit):
+            recipe.main(bad)

@@ -25,6 +25,14 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert "zero-residual" in names and {n for n in names if n.endswith("@2")} == {f"{smoke_checkpoint.parent.parent.name}@2"}
     assert (out / "metrics.csv").is_file() and "Table (a)" in (out / "table.txt").read_text()
     assert "zero-residual" in capsys.readouterr().out
+    # fresh noise seeds: the rollouts of seed 5 are not seed 0's
+    fresh = tmp_path / "fresh"
+    assert recipe("evaluate").main(["--checkpoint", str(smoke_checkpoint), "--out", str(fresh), "--seeds", "1", "--first-seed", "5",
+                                    "--segment-s", "0.2", "--max-segments-per-clip", "1", "--quiet"]) == 0
+    again = json.loads((fresh / "metrics.json").read_text())
+    assert again["info"]["evaluation"]["seeds"] == [5] and doc["info"]["evaluation"]["seeds"] == [0]
+    name = next(n for n in names if n.endswith("@2"))
+    assert again["policies"][name]["aggregate"] != doc["policies"][name]["aggregate"]
 
 
 def test_evaluate_recipe_sim_override_reaches_every_policy(smoke_checkpoint, tmp_path):

@@ -18,6 +18,7 @@ no optimiser or RNG state: it evaluates, plays, exports, releases and fine-tunes
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -95,3 +96,32 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
     out["averaged"] = {"iterations": its, "checkpoints": [{"path": str(p), "iteration": i, "samples": n, "sha256": file_sha256(p)}
                                                           for p, i, n in zip(paths, its, samples)]}
     return out
+
+
+def best_window(curve: list[dict], size: int, metric: str = "success") -> list[int]:
+    """Iterations of the ``size`` consecutive validation checkpoints with the highest mean ``metric``.
+
+    The release rule of ``docs/results/walking-corpus.md``, fixed before a lineage is scored: the
+    window is chosen on the validation curve (``benchmarks/validation_curve.py``'s rows), then
+    its average is scored on fresh seeds. Consecutive means evenly spaced at the curve's step; a
+    window across a missing checkpoint is not one. Of equal means, the later window wins (more
+    training, the same score). A row without ``metric`` (NaN) cannot be in the window.
+    """
+    if size < 2:
+        raise ValueError(f"a window averages at least two checkpoints, got {size}")
+    rows = sorted((int(r["iteration"]), float(r[metric])) for r in curve if metric in r)
+    steps = [b[0] - a[0] for a, b in zip(rows, rows[1:])]
+    step = min(steps, default=0)
+    best, best_mean = None, float("-inf")
+    for i in range(len(rows) - size + 1):
+        window = rows[i:i + size]
+        values = [v for _, v in window]
+        if any(steps[j] != step for j in range(i, i + size - 1)) or any(math.isnan(v) for v in values):
+            continue
+        mean = sum(values) / size
+        if mean >= best_mean - 1e-9:  # equal up to float rounding: the later
+            best, best_mean = [it for it, _ in window], mean
+    if best is None:
+        raise ValueError(f"no {size} evenly spaced validation checkpoints with a {metric} among "
+                         f"{len(rows)} rows (iterations {[it for it, _ in rows]})")
+    return best
