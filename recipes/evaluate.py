@@ -26,10 +26,19 @@ from pathlib import Path
 from rgmt.envs.sim import SIM_BACKENDS
 from rgmt.envs.tracking_env import make_library
 from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
+from rgmt.evaluation.falls import segment_kinds, success_by_kind
 from rgmt.evaluation.peers import PeerError, add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.report import table_a, write_metrics
 from rgmt.evaluation.videos import record_worst
+
+
+def by_kind(result, library) -> str:
+    """Success on the upright, crouching and floating-start segments apart (``segment_kinds``),
+    recorded in the result's meta: where a walking tracker fails is mostly which kind it is."""
+    kinds = success_by_kind(result.episodes, segment_kinds(result.episodes, library))
+    result.meta["segment_kinds"] = {k: {"segments": n, "success": s} for k, (n, s) in kinds.items()}
+    return "\nby segment kind: " + ", ".join(f"{k} {100 * s:.1f} % of {n}" for k, (n, s) in kinds.items())
 
 
 def main(argv=None) -> int:
@@ -81,7 +90,8 @@ def main(argv=None) -> int:
         r = evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=args.device, subsets=subsets)
         r.meta["policy"], r.meta["wall_s"] = pol.name, round(time.perf_counter() - t0, 1)
         results[pol.name] = r
-        texts.append(r.table(f"{pol.name}  ({r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)"))
+        texts.append(r.table(f"{pol.name}  ({r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)")
+                     + by_kind(r, library))
         print(texts[-1] + "\n", flush=True)
         if args.video_worst:
             for path in record_worst(pol.policy, library, pol.env_config, pol.transforms_config, r, out / "videos" / pol.name.replace("/", "_"),
@@ -93,7 +103,8 @@ def main(argv=None) -> int:
         name = peer.name if peer.name not in results else f"peer:{peer.name}"
         r.meta["policy"], r.meta["wall_s"] = name, round(time.perf_counter() - t0, 1)
         results[name] = r
-        texts.append(r.table(f"{name}  (peer, own simulation; {r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)"))
+        texts.append(r.table(f"{name}  (peer, own simulation; {r.meta['segments']} segments x {len(cfg.seeds)} seeds, {r.meta['wall_s']} s)")
+                     + by_kind(r, library))
         print(texts[-1] + "\n", flush=True)
         if args.video_worst:
             print(f"note: no videos for peer {peer.name} (videos are rendered by rgmt's env)", file=sys.stderr)

@@ -25,6 +25,10 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert "zero-residual" in names and {n for n in names if n.endswith("@2")} == {f"{smoke_checkpoint.parent.parent.name}@2"}
     assert (out / "metrics.csv").is_file() and "Table (a)" in (out / "table.txt").read_text()
     assert "zero-residual" in capsys.readouterr().out
+    for r in doc["policies"].values():  # every segment is of one kind, and its success is the aggregate's share
+        kinds = r["meta"]["segment_kinds"]
+        assert sum(k["segments"] for k in kinds.values()) == r["meta"]["segments"]
+        assert sum(k["segments"] * k["success"] for k in kinds.values()) == pytest.approx(r["meta"]["segments"] * r["aggregate"]["success"])
     # fresh noise seeds: the rollouts of seed 5 are not seed 0's
     fresh = tmp_path / "fresh"
     assert recipe("evaluate").main(["--checkpoint", str(smoke_checkpoint), "--out", str(fresh), "--seeds", "1", "--first-seed", "5",
