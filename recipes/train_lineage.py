@@ -18,8 +18,13 @@ what it did), on the ``corpus_cpu`` preset, 8,138 iterations x 6,144 samples = 5
 Each stage lives in ``ROOT/<stage>``. A stage whose last checkpoint exists is skipped; one that
 was stopped is resumed exactly from its ``last.pt``. Flags after ``--`` go to every stage as it
 starts (a resumed stage keeps its saved config and takes only those a resume accepts: threads,
-logging). Which checkpoints to release is left to the validation curve
-(``benchmarks/validation_curve.py --run ROOT/stage3``), as ``docs/guides/corpus.md`` shows.
+logging). Which checkpoints to release is left to the validation curve, as
+``docs/guides/corpus.md`` shows::
+
+    python benchmarks/validation_curve.py --run ROOT/stage3 --motions recipes/splits/lafan1_walk.json:validation --every 100
+    python recipes/average_checkpoints.py --best-window 6 --run ROOT/stage3
+    python recipes/evaluate.py --checkpoint ROOT/stage3/avg_FIRST_LAST.pt --motions recipes/splits/lafan1_walk.json:validation \
+        --seeds 4 --first-seed 2 --peer twist2 --out ROOT/stage3/fresh_seeds
 """
 
 from __future__ import annotations
