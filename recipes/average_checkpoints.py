@@ -7,7 +7,7 @@
 Or let the validation curve choose (the release rule: the six consecutive checkpoints with the
 best mean validation success, ``rgmt.training.averaging.best_window``)::
 
-    python benchmarks/validation_curve.py --run runs/walk --motions recipes/splits/lafan1_walk.json:validation --every 100
+    python benchmarks/validation_curve.py --run runs/walk --motions recipes/splits/lafan1_walk.json:validation --every 100 --out runs/walk/validation
     python recipes/average_checkpoints.py --best-window 6 --run runs/walk
 
 The actor's and critic's weights are the mean of the checkpoints'; the normalisers' running
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
             p.error("--best-window chooses from --run's checkpoints: give --run and no checkpoint paths")
         curve = args.curve or args.run / "validation" / "curve.csv"
         if not curve.is_file():
-            p.error(f"{curve}: no validation curve (benchmarks/validation_curve.py --run {args.run} writes it)")
+            p.error(f"{curve}: no validation curve (benchmarks/validation_curve.py --run {args.run} ... --out {curve.parent} writes it)")
         with curve.open() as f:
             rows = [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
         try:

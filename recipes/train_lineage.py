@@ -21,7 +21,7 @@ starts (a resumed stage keeps its saved config and takes only those a resume acc
 logging). Which checkpoints to release is left to the validation curve, as
 ``docs/guides/corpus.md`` shows::
 
-    python benchmarks/validation_curve.py --run ROOT/stage3 --motions recipes/splits/lafan1_walk.json:validation --every 100
+    python benchmarks/validation_curve.py --run ROOT/stage3 --motions recipes/splits/lafan1_walk.json:validation --every 100 --out ROOT/stage3/validation
     python recipes/average_checkpoints.py --best-window 6 --run ROOT/stage3
     python recipes/evaluate.py --checkpoint ROOT/stage3/avg_FIRST_LAST.pt --motions recipes/splits/lafan1_walk.json:validation \
         --seeds 4 --first-seed 2 --peer twist2 --out ROOT/stage3/fresh_seeds
