@@ -64,13 +64,19 @@ def test_errors_name_the_file_and_the_problem(split, tmp_path):
         expand_motion_set(f"{tmp_path / 'nope.json'}:train")
 
 
-def test_the_shipped_lafan1_walk_split_keeps_subjects_apart():
-    """The walking split holds out a whole subject: no validation subject appears in training."""
-    root, sets = read_motion_sets(Path(__file__).resolve().parents[1] / "recipes" / "splits" / "lafan1_walk.json")
+@pytest.mark.parametrize("split", ["lafan1_walk", "lafan1_corpus"])
+def test_the_shipped_lafan1_splits_keep_subjects_apart(split):
+    """Each split holds out a whole subject: no validation subject appears in training."""
+    root, sets = read_motion_sets(Path(__file__).resolve().parents[1] / "recipes" / "splits" / f"{split}.json")
     subject = lambda entry: entry.split("_subject")[1].split(".")[0]  # noqa: E731
-    train, val = {subject(e) for e in sets["train"]}, {subject(e) for e in sets["validation"]}
+    train = {subject(e) for e in sets["train"]}
+    val = {subject(e) for name, entries in sets.items() if name.startswith("validation") for e in entries}
     assert val and not (train & val)
-    assert all(e.startswith("walk") for e in sets["train"] + sets["validation"])
+    assert all(e.startswith("walk") for e in sets["validation"])  # both are validated on the same walks
+    if split == "lafan1_walk":
+        assert all(e.startswith("walk") for e in sets["train"])
+    else:  # the corpus trains on every motion type of the training subjects
+        assert {e.split("_subject")[0].rstrip("0123456789") for e in sets["train"]} >= {"walk", "run", "dance", "fallAndGetUp", "jumps"}
     # no clip is listed twice across the sets
     every = [e for entries in sets.values() for e in entries]
     assert len(every) == len(set(every))
