@@ -34,11 +34,18 @@ from rgmt.evaluation.videos import record_worst
 
 
 def by_kind(result, library) -> str:
-    """Success on the upright, crouching and floating-start segments apart (``segment_kinds``),
-    recorded in the result's meta: where a walking tracker fails is mostly which kind it is."""
-    kinds = success_by_kind(result.episodes, segment_kinds(result.episodes, library))
-    result.meta["segment_kinds"] = {k: {"segments": n, "success": s} for k, (n, s) in kinds.items()}
-    return "\nby segment kind: " + ", ".join(f"{k} {100 * s:.1f} % of {n}" for k, (n, s) in kinds.items())
+    """Success on the upright, crouching and floating-start segments apart (``segment_kinds``), in
+    all and per subset, recorded in the result's meta: where a walking tracker fails is mostly
+    which kind of segment it is."""
+    kinds = segment_kinds(result.episodes, library)
+    groups = {"all": list(range(len(kinds)))}
+    for i, e in enumerate(result.episodes):
+        if e.get("subset") and e["subset"] != "all":
+            groups.setdefault(e["subset"], []).append(i)
+    table = {g: success_by_kind([result.episodes[i] for i in rows], [kinds[i] for i in rows]) for g, rows in groups.items()}
+    result.meta["segment_kinds"] = {g: {k: {"segments": n, "success": s} for k, (n, s) in t.items()} for g, t in table.items()}
+    return "".join(f"\nby segment kind ({g}): " + ", ".join(f"{k} {100 * s:.1f} % of {n}" for k, (n, s) in t.items())
+                   for g, t in table.items())
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,8 @@ Writes into ``OUT``:
   with its parity check), and the MuJoCo model files it was exported with;
 * ``evaluation/`` (``recipes/evaluate.py`` on ``--motions``: each ``FILE.json:SET`` is a subset of
   the tables) and ``evaluation.md``: per subset, the policy against the zero-residual policy and
-  every ``--peer``, as Markdown tables for the model card.
+  every ``--peer``, as Markdown tables for the model card, each followed by the success on the
+  upright, crouching and floating-start segments apart.
 
 ``--skip-evaluation`` only writes the policy files (e.g. to refresh them without re-running the
 evaluation). ``--baselines EARLIER/evaluation/metrics.json`` reuses an earlier release's
@@ -31,6 +32,8 @@ import json
 import sys
 from datetime import date
 from pathlib import Path
+
+from rgmt.evaluation.falls import SEGMENT_KINDS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling recipes (export_onnx, evaluate)
 
@@ -74,8 +77,22 @@ def markdown_tables(metrics: dict) -> str:
                 continue
             lines.append(f"| {name} | {100 * m['success']:.1f} % | {100 * m['survival']:.1f} % | {m['mpjpe_mm']:.1f} | "
                          f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
-        lines.append("")
+        lines += ["", *kind_table(policies, s)]
     return "\n".join(lines)
+
+
+def kind_table(policies: dict, subset: str) -> list[str]:
+    """Success per segment kind (``recipes/evaluate.py``'s ``meta.segment_kinds``) in ``subset``; a
+    row reused from an earlier evaluation without them shows dashes."""
+    rows = {name: r["meta"].get("segment_kinds", {}).get(subset, {}) for name, r in policies.items()}
+    kinds = [k for k in SEGMENT_KINDS if any(k in row for row in rows.values())]
+    if not kinds:
+        return []
+    counts = {k: next(row[k]["segments"] for row in rows.values() if k in row) for k in kinds}
+    lines = ["| policy | " + " | ".join(f"{k} ({counts[k]} segments)" for k in kinds) + " |", "|---|" + "---|" * len(kinds)]
+    for name, row in rows.items():
+        lines.append(f"| {name} | " + " | ".join(f"{100 * row[k]['success']:.1f} %" if k in row else "-" for k in kinds) + " |")
+    return [*lines, ""]
 
 
 BASELINE = "zero-residual"

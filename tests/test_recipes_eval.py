@@ -26,7 +26,7 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert (out / "metrics.csv").is_file() and "Table (a)" in (out / "table.txt").read_text()
     assert "zero-residual" in capsys.readouterr().out
     for r in doc["policies"].values():  # every segment is of one kind, and its success is the aggregate's share
-        kinds = r["meta"]["segment_kinds"]
+        kinds = r["meta"]["segment_kinds"]["all"]
         assert sum(k["segments"] for k in kinds.values()) == r["meta"]["segments"]
         assert sum(k["segments"] * k["success"] for k in kinds.values()) == pytest.approx(r["meta"]["segments"] * r["aggregate"]["success"])
     # fresh noise seeds: the rollouts of seed 5 are not seed 0's
@@ -94,3 +94,20 @@ def test_ablations_script_trains_every_recipe_and_compares_them(tmp_path):
     rerun = subprocess.run(["bash", str(root / "benchmarks" / "ablations.sh"), str(tmp_path), *flags],
                            capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHON": sys.executable})
     assert rerun.stdout.count("done before") == 5  # finished runs are kept, not retrained
+
+
+def test_evaluate_recipe_splits_success_by_segment_kind_in_each_subset(monkeypatch):
+    from types import SimpleNamespace
+
+    mod = recipe("evaluate")
+    kinds = ["upright", "crouching", "upright", "crouching", "upright"]
+    monkeypatch.setattr(mod, "segment_kinds", lambda episodes, library: kinds)  # what each reference asks for
+    episodes = [dict(clip_index=c, start=0, seed=0, subset=s, success=ok)
+                for c, s, ok in [(0, "train", True), (1, "train", False), (2, "validation", False), (3, "validation", True), (4, "validation", True)]]
+    result = SimpleNamespace(episodes=episodes, meta={})
+    text = mod.by_kind(result, library=None)
+    got = result.meta["segment_kinds"]
+    assert got["all"] == {"upright": {"segments": 3, "success": 2 / 3}, "crouching": {"segments": 2, "success": 0.5}}
+    assert got["train"] == {"upright": {"segments": 1, "success": 1.0}, "crouching": {"segments": 1, "success": 0.0}}
+    assert got["validation"] == {"upright": {"segments": 2, "success": 0.5}, "crouching": {"segments": 1, "success": 1.0}}
+    assert "by segment kind (validation): upright 50.0 % of 2, crouching 100.0 % of 1" in text

@@ -75,6 +75,8 @@ def test_release_recipe_writes_a_checked_release(smoke_release, smoke_checkpoint
     assert rel["config"] == src["config"] and all(torch.equal(rel["actor"][k], v) for k, v in src["actor"].items())
     table = (out / "evaluation.md").read_text()
     assert "| zero-residual |" in table and "E_MPJPE" in table
+    assert "| policy | upright (1 segments) |" in table  # the standing clip: one upright segment per policy
+    assert sum(line.startswith("| zero-residual | ") for line in table.splitlines()) == 2 * (table.count("**") // 2)
 
 
 def test_a_release_cannot_be_resumed(smoke_release):
