@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import torch
 
@@ -39,10 +38,9 @@ def low_frame_style(library, below: float) -> dict[str, torch.Tensor]:
     yaw = quat_yaw(quat[:, pelvis])
     offset = pos[:, pelvis, :2] - 0.5 * (pos[:, left, :2] + pos[:, right, :2])
     ahead = offset[:, 0] * torch.cos(yaw) + offset[:, 1] * torch.sin(yaw)
-    clip = torch.repeat_interleave(torch.arange(library.num_clips), library.clip_length.cpu())
+    clip, _ = library.locate(torch.arange(library.num_frames, device=height.device))
     low = height < below
-    return {"clip": clip[low], "height": height[low], "lean": lean[low], "ahead": ahead[low],
-            "frames": torch.bincount(clip, minlength=library.num_clips)}
+    return {"clip": clip[low], "height": height[low], "lean": lean[low], "ahead": ahead[low]}
 
 
 def near_share(query: dict, reference: dict, near: tuple[float, float, float]) -> float:
@@ -104,7 +102,7 @@ def main(argv=None) -> int:
         print(f"  {'clip':<28} {'minutes':>7} {'low':>7} {'lean':>7} {'ahead':>7}")
         for i, clip in enumerate(library.clips):
             mine = s["clip"] == i
-            n, total = int(mine.sum()), int(s["frames"][i])
+            n, total = int(mine.sum()), int(library.clip_length[i])
             lean = f"{float(s['lean'][mine].mean()):5.1f}°" if n else "-"
             ahead = f"{float(s['ahead'][mine].mean()):+.3f}" if n else "-"
             print(f"  {clip.name:<28} {total / library.fps / 60:7.2f} {n / total:7.1%} {lean:>7} {ahead:>7}")
@@ -113,7 +111,7 @@ def main(argv=None) -> int:
             q = torch.tensor([0.1, 0.5, 0.9])
             lean_q = ", ".join(f"{v:.0f}" for v in torch.quantile(s["lean"], q).tolist())
             ahead_q = ", ".join(f"{v:+.2f}" for v in torch.quantile(s["ahead"], q).tolist())
-            print(f"  all: {n / int(s['frames'].sum()):.1%} of frames low; lean deciles 1/5/9 {lean_q}°, "
+            print(f"  all: {n / library.num_frames:.1%} of frames low; lean deciles 1/5/9 {lean_q}°, "
                   f"ahead {ahead_q} m")
     names = list(styles)
     if len(names) > 1:
