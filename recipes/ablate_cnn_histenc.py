@@ -3,6 +3,7 @@ Flags as in train_full.py (--help)."""
 
 import sys
 
+from rgmt.errors import run_main
 from rgmt.training import TrainConfig, run_recipe
 
 
@@ -16,4 +17,4 @@ def defaults() -> TrainConfig:
 
 
 if __name__ == "__main__":
-    run_recipe(defaults(), sys.argv[1:], __doc__)
+    sys.exit(run_main(lambda argv: run_recipe(defaults(), argv, __doc__)))  # a user's mistake: one line, status 2

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from rgmt.envs.tracking_env import make_library
+from rgmt.errors import require_file, run_main
 from rgmt.evaluation.policies import build_actor, load_checkpoint_policy
 from rgmt.training.config import TrainConfig
 from rgmt.viz.attention import (
@@ -42,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder")
     args = p.parse_args(argv)
+    if args.checkpoint:
+        require_file(args.checkpoint, "checkpoint")  # a typo ends it here, not after the motions are loaded
 
     torch.manual_seed(args.seed)
     library = make_library(args.motions, "cpu")
@@ -79,4 +82,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -23,6 +23,8 @@ import csv
 import sys
 from pathlib import Path
 
+from rgmt.errors import UserError, run_main
+
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -59,6 +61,8 @@ def main(argv=None) -> int:
 
     try:
         avg = average_checkpoints(paths)
+    except UserError:
+        raise  # a file that is missing or not a checkpoint: one line (rgmt.errors.run_main)
     except (ValueError, FileNotFoundError) as err:
         p.error(str(err))
     out = save_checkpoint(args.out, avg)
@@ -70,4 +74,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -7,8 +7,10 @@ policy is added as the floor); a ``recipes/evaluate.py --out`` folder gives ever
 """
 
 import argparse
+import sys
 from pathlib import Path
 
+from rgmt.errors import run_main
 from rgmt.evaluation.report import comparison_table, load_evaluations, with_floor
 
 
@@ -29,4 +31,4 @@ def main(argv=None) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from rgmt.envs.sim import SIM_BACKENDS
 from rgmt.envs.tracking_env import make_library
+from rgmt.errors import require_file, run_main
 from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
 from rgmt.evaluation.falls import segment_kinds, success_by_kind
 from rgmt.evaluation.peers import PeerError, add_peer_arguments, evaluate_peer, peers_from_args
@@ -75,6 +76,12 @@ def main(argv=None) -> int:
         peers = peers_from_args(args)
     except (PeerError, ValueError) as err:
         p.error(str(err))
+    for path in args.checkpoint:  # a typo ends it here, not after the motions are loaded
+        require_file(path, "checkpoint")
+    for path in args.onnx:
+        require_file(path, "ONNX policy")
+    if args.manifest:
+        require_file(args.manifest, "manifest")
 
     library = make_library(args.motions, args.device)
     subsets, warnings = None, []
@@ -125,4 +132,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

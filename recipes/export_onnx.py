@@ -21,6 +21,7 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from rgmt.envs.tracking_env import make_library
+from rgmt.errors import require_file, run_main
 from rgmt.evaluation import load_checkpoint_policy
 from rgmt.modules.export import DeterministicActor, export_policy_bundle
 from rgmt.training.environment import make_env
@@ -50,6 +51,7 @@ def main(argv=None) -> int:
     p.add_argument("--references", action="store_true", help="also write references/<clip>.npz for the runner")
     p.add_argument("--motions", nargs="+", default=None, help="clips for --references and the parity rollout (default: bundled)")
     args = p.parse_args(argv)
+    require_file(args.checkpoint, "checkpoint")  # a typo ends it here, not after the motions are loaded
 
     library = make_library(args.motions, "cpu")
     policy = load_checkpoint_policy(args.checkpoint, library=library)
@@ -74,4 +76,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -26,6 +26,7 @@ from rgmt.deploy.reference import load_reference
 from rgmt.deploy.sim2sim import run_over_dds
 from rgmt.deploy.sim_robot import time_to_damping
 from rgmt.deploy.teleop import replay
+from rgmt.errors import require_file, run_main
 
 ROBOT_FAULTS = ("stop", "nan", "tilt", "freeze:20", "button")
 GANTRY = ["--gantry-s", "1000"]  # the simulated robot hangs in its gantry: no fall can pre-empt the fault
@@ -48,6 +49,8 @@ def main(argv=None) -> int:
     p.add_argument("--reference", required=True, help="reference .npz (start pose; the teleop sender replays it)")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    require_file(args.onnx, "ONNX policy")
+    require_file(args.reference, "reference")
     out = Path(args.out)
     rows = []
     for fault in ROBOT_FAULTS:
@@ -92,4 +95,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

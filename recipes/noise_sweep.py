@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from rgmt.envs.tracking_env import make_library
+from rgmt.errors import require_file, run_main
 from rgmt.evaluation import EvaluationConfig
 from rgmt.evaluation.peers import PeerError, add_peer_arguments, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
@@ -46,6 +47,10 @@ def main(argv=None) -> int:
         peers = peers_from_args(args)
     except (PeerError, ValueError) as err:
         p.error(str(err))
+    for path in args.checkpoint:  # a typo ends it here, not after the motions are loaded
+        require_file(path, "checkpoint")
+    for path in args.onnx:
+        require_file(path, "ONNX policy")
 
     library = make_library(args.motions, args.device)
     policies = []
@@ -72,4 +77,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

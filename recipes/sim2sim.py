@@ -35,6 +35,7 @@ from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, run_clip
 from rgmt.deploy.reference import load_reference
 from rgmt.deploy.sim2sim import resolve_cpus, run_over_dds
 from rgmt.deploy.sim_robot import analyze
+from rgmt.errors import require_file, run_main
 
 
 def export_reference(motions: list[str], path: Path) -> Path:
@@ -71,6 +72,7 @@ def main(argv=None) -> int:
                    help="pass ARG on to the controller (python -m rgmt.deploy.controller --help), e.g. --controller-arg=--no-warm-up")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
+    require_file(args.onnx, "ONNX policy")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if len(args.motions) == 1 and args.motions[0].endswith(".npz"):
@@ -133,4 +135,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -26,6 +26,7 @@ from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, run_clip
 from rgmt.deploy.npmath import quat_slerp
 from rgmt.deploy.reference import load_reference
 from rgmt.deploy.streaming import ReferenceStream, SimulatedLink, streamed_commands
+from rgmt.errors import require_file, run_main
 
 
 def resample(ref, fps: float):
@@ -52,6 +53,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    require_file(args.onnx, "ONNX policy")
+    require_file(args.reference, "reference")
 
     tracker = OnnxTracker(args.onnx)
     meta = tracker.meta
@@ -82,4 +85,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

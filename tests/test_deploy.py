@@ -131,7 +131,7 @@ def test_reference_file_errors(tmp_path, library):
     broken = dict(data)
     del broken["command"]
     np.savez(tmp_path / "missing.npz", **broken)
-    with pytest.raises(ValueError, match="missing.npz.*command"):
+    with pytest.raises(ValueError, match="missing fields.*command.*missing.npz"):
         load_reference(tmp_path / "missing.npz")
     nan = dict(data)
     nan["joint_pos"] = nan["joint_pos"].copy()

@@ -95,7 +95,7 @@ def test_stored_body_order_is_verified(fk):
     a, b = g1.BODY_NAMES.index("left_knee_link"), g1.BODY_NAMES.index("right_knee_link")
     perm[a], perm[b] = b, a
     raw.stored_body_pos = bp[:, perm].clone()
-    with pytest.raises(MotionFormatError, match=r"<synthetic>.*left_knee_link.*no body names"):
+    with pytest.raises(MotionFormatError, match=r"left_knee_link.*no body names.*<synthetic>"):
         build_clip(raw)
 
 

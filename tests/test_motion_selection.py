@@ -47,7 +47,7 @@ def test_a_file_named_with_brackets_is_read_as_it_is(tmp_path):
 @pytest.mark.parametrize("rng", ["[39:]", "[50:60]", "[5:5]"])
 def test_empty_or_tiny_ranges_name_the_file(tmp_path, rng):
     f = _csv(tmp_path / "walk.csv")
-    with pytest.raises(MotionFormatError, match="walk.csv.*frame range"):
+    with pytest.raises(MotionFormatError, match="frame range.*walk.csv"):
         read_raw_motions([f"{f}{rng}"])
 
 

@@ -48,17 +48,17 @@ def test_subsets_are_named_after_the_sets(split):
 
 
 def test_errors_name_the_file_and_the_problem(split, tmp_path):
-    with pytest.raises(MotionSetError, match=r"s\.json.*no set named 'test'.*train, validation"):
+    with pytest.raises(MotionSetError, match=r"no set named 'test', .*s\.json, .*train, validation"):
         expand_motion_set(f"{split}:test")
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(MotionSetError, match=r"bad\.json: not valid JSON"):
+    with pytest.raises(MotionSetError, match=r"not valid JSON.*, .*bad\.json"):
         expand_motion_set(f"{bad}:train")
     bad.write_text(json.dumps({"sets": {"train": []}}))
-    with pytest.raises(MotionSetError, match=r"bad\.json: set 'train' must be a non-empty list"):
+    with pytest.raises(MotionSetError, match=r"set 'train' must be a non-empty list.*, .*bad\.json"):
         expand_motion_set(f"{bad}:train")
     bad.write_text(json.dumps({"root": ".", "sets": {"train": ["missing.csv"]}}))
-    with pytest.raises(FileNotFoundError, match=r"bad\.json: set 'train' entry 'missing.csv' does not exist"):
+    with pytest.raises(FileNotFoundError, match=r"set 'train' entry 'missing.csv' does not exist.*, .*bad\.json"):
         expand_motion_set(f"{bad}:train")
     with pytest.raises(FileNotFoundError, match="motion-set file does not exist"):
         expand_motion_set(f"{tmp_path / 'nope.json'}:train")

@@ -19,6 +19,8 @@ import json
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
+from rgmt.errors import CheckpointError, brief, require_file
+
 METADATA_KEY = "rgmt"
 FORMAT_VERSION = 1
 
@@ -45,11 +47,11 @@ REF_ROOT_ORIENTATION_LAYOUT = (
 )
 
 
-class MetadataError(ValueError):
-    """Missing or inconsistent policy metadata (names the file and the problem)."""
+class MetadataError(CheckpointError):
+    """Missing or inconsistent policy metadata: ``MetadataError(source, problem)`` (a
+    :class:`~rgmt.errors.CheckpointError`, so a ValueError a recipe reports in one line)."""
 
-    def __init__(self, source, problem: str):
-        super().__init__(f"{source}: {problem}")
+    default_hint = "export the policy with recipes/export_onnx.py"
 
 
 @dataclass
@@ -115,13 +117,15 @@ class PolicyMetadata:
 
 def read_metadata(onnx_path: str | Path) -> PolicyMetadata:
     """Metadata of an exported policy: from the ONNX file itself, else from ``policy.json`` beside it."""
-    path = Path(onnx_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy file not found: {path}")
+    path = require_file(onnx_path, "policy file")
     try:
         import onnxruntime as ort
 
-        meta = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
+        try:
+            session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime's own error types: not a model, truncated, ...
+            raise MetadataError(path, f"not an ONNX model onnxruntime can load ({brief(err)})") from err
+        meta = session.get_modelmeta().custom_metadata_map
         if METADATA_KEY in meta:
             return PolicyMetadata.from_json(meta[METADATA_KEY], path)
     except ImportError:  # pragma: no cover - onnxruntime is a deploy dependency
@@ -129,4 +133,4 @@ def read_metadata(onnx_path: str | Path) -> PolicyMetadata:
     sidecar = path.with_suffix(".json")
     if sidecar.is_file():
         return PolicyMetadata.from_json(sidecar.read_text(), sidecar)
-    raise MetadataError(path, f"no {METADATA_KEY!r} metadata in the file and no {sidecar.name} beside it; export with recipes/export_onnx.py")
+    raise MetadataError(path, f"no {METADATA_KEY!r} metadata in the file and no {sidecar.name} beside it")

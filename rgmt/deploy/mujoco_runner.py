@@ -25,6 +25,7 @@ import numpy as np
 from rgmt.deploy.metadata import PolicyMetadata, read_metadata
 from rgmt.deploy.npmath import projected_gravity, quat_apply_inverse, quat_conjugate, quat_mul, quat_to_tangent_normal, quat_yaw
 from rgmt.deploy.reference import ReferenceClip, load_reference
+from rgmt.errors import IncompatiblePolicyError, require_file, run_main
 
 # A command source: control step k -> (command window [2L+1, 38], mask [2L+1], q_ref [29],
 # reference root quaternion now [4] wxyz, read only by policies with uses_ref_root_orientation).
@@ -210,8 +211,14 @@ def run_clip(
     meta = tracker.meta
     model = mujoco.MjModel.from_xml_path(str(default_model_path())) if model is None else model
     if abs(model.opt.timestep - meta.physics_dt) > 1e-9 or abs(1.0 / reference.fps - meta.control_dt) > 1e-6:
-        raise ValueError(f"timing mismatch: model dt {model.opt.timestep}, policy physics dt {meta.physics_dt}, "
-                         f"reference {reference.fps} fps vs control dt {meta.control_dt}")
+        raise IncompatiblePolicyError(
+            f"timing mismatch: model dt {model.opt.timestep}, policy physics dt {meta.physics_dt}, reference "
+            f"{reference.fps:g} fps vs control dt {meta.control_dt} ({1.0 / meta.control_dt:g} Hz)", f"reference {reference.name!r}",
+            f"export the reference from a library at {1.0 / meta.control_dt:g} fps (MotionLibrary.export_reference)")
+    if reference.joint_pos.shape[1] != len(meta.joint_names):
+        raise IncompatiblePolicyError(
+            f"the policy drives {len(meta.joint_names)} joints but the reference has {reference.joint_pos.shape[1]}",
+            f"reference {reference.name!r}", "export the reference from an rgmt MotionLibrary (MotionLibrary.export_reference)")
     act_ids = _actuator_order(model, meta.joint_names)
     data = mujoco.MjData(model)
     commands = commands or offline_commands(reference, meta)
@@ -253,6 +260,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None, help="control steps per clip (default: the whole clip)")
     p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args(argv)
+    require_file(args.onnx, "ONNX policy")
+    for r in args.reference:
+        require_file(r, "reference")
     tracker = OnnxTracker(args.onnx)
     xml = Path(args.model) if args.model else Path(args.onnx).with_name(tracker.meta.model_file)
     model = mujoco.MjModel.from_xml_path(str(xml if xml.is_file() else default_model_path()))
@@ -266,4 +276,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug: traceback

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rgmt.errors import MotionFileError, brief, require_file
+
 FIELDS = {  # name -> trailing shape
     "root_pos": (3,),
     "root_quat": (4,),  # wxyz
@@ -62,31 +64,32 @@ class ReferenceClip:
         return path
 
 
+_HINT = "write it with MotionLibrary.export_reference (recipes/export_onnx.py --references)"
+
+
 def load_reference(path: str | Path) -> ReferenceClip:
     """Read and check a reference ``.npz`` (errors name the file and the field)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"reference file not found: {path}")
+    path = require_file(path, "reference")
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as err:
-        raise ValueError(f"{path}: not a readable .npz file ({err})") from None
+        raise MotionFileError(path, f"not a readable .npz file ({brief(err)})", _HINT) from None
     missing = [k for k in (*FIELDS, "fps", "body_names") if k not in data.files]
     if missing:
-        raise ValueError(f"{path}: missing fields {missing} (write it with MotionLibrary.export_reference)")
+        raise MotionFileError(path, f"missing fields {missing}", _HINT)
     arrays = {k: np.asarray(data[k], dtype=np.float64) for k in FIELDS}
     t = arrays["root_pos"].shape[0]
     for k, shape in FIELDS.items():
         a = arrays[k]
         ok = a.ndim == 1 + len(shape) and a.shape[0] == t and all(s is None or s == d for s, d in zip(shape, a.shape[1:]))
         if not ok:
-            raise ValueError(f"{path}: field {k!r} has shape {a.shape}, expected [{t}, {', '.join('B' if s is None else str(s) for s in shape)}]")
+            raise MotionFileError(path, f"field {k!r} has shape {a.shape}, expected [{t}, {', '.join('B' if s is None else str(s) for s in shape)}]", _HINT)
         if not np.isfinite(a).all():
-            raise ValueError(f"{path}: field {k!r} contains NaN or inf")
+            raise MotionFileError(path, f"field {k!r} contains NaN or inf", _HINT)
     if t < 2:
-        raise ValueError(f"{path}: a reference needs at least 2 frames, got {t}")
+        raise MotionFileError(path, f"a reference needs at least 2 frames, got {t}", _HINT)
     names = tuple(str(x) for x in data["body_names"])
     if len(names) != arrays["body_pos_w"].shape[1]:
-        raise ValueError(f"{path}: {len(names)} body names for {arrays['body_pos_w'].shape[1]} bodies")
+        raise MotionFileError(path, f"{len(names)} body names for {arrays['body_pos_w'].shape[1]} bodies", _HINT)
     name = str(data["name"]) if "name" in data.files else path.stem
     return ReferenceClip(name=name, fps=float(data["fps"]), body_names=names, **arrays)

@@ -36,6 +36,7 @@ from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import DomainRandomizer
 from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
+from rgmt.errors import IncompatiblePolicyError
 from rgmt.math.quaternion import quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
@@ -95,10 +96,10 @@ class G1TrackingEnv(EnvBase):
         self.decimation = int(cfg.decimation)
         self.step_dt = self.model.opt.timestep * self.decimation
         if abs(self.step_dt * lib.fps - 1.0) > 1e-6:
-            raise ValueError(
+            raise IncompatiblePolicyError(
                 f"control step {self.step_dt:g} s (physics {self.model.opt.timestep:g} s x decimation {self.decimation}) "
-                f"does not match the motion library's {lib.fps:g} fps; build the library at {1 / self.step_dt:g} fps"
-            )
+                f"does not match the motion library's {lib.fps:g} fps", lib.source or "the motion library",
+                f"build the library at {1 / self.step_dt:g} fps")
         dev = self.device
         self._rng = torch.Generator(device=dev)
         self._rng.manual_seed(0 if seed is None else int(seed))

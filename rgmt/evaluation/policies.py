@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from rgmt import keys as K
+from rgmt.errors import CheckpointError, FlagValueError, IncompatiblePolicyError, brief, require_file
 from rgmt.robot import g1
 
 
@@ -59,29 +60,70 @@ def build_actor(cfg, env) -> nn.Module:
     return actor
 
 
+def check_policy_fits(policy: str | Path, library, control_dt: float, num_joints: int = g1.NUM_JOINTS) -> None:
+    """Raise :class:`~rgmt.errors.IncompatiblePolicyError` unless a policy that acts every
+    ``control_dt`` seconds on ``num_joints`` joints can track ``library``'s clips: one reference
+    frame per control step (the library's fps is 1 / control_dt) and one reference angle per
+    joint. Checked before any env is built, so the message names the policy and the motions
+    rather than an env's shapes."""
+    where = f"{policy} on {library.source or f'{library.num_clips} clips'}"
+    rate = 1.0 / control_dt
+    if abs(control_dt * library.fps - 1.0) > 1e-6:
+        raise IncompatiblePolicyError(
+            f"the policy acts at {rate:g} Hz but the motions are at {library.fps:g} fps", where,
+            f"give the motion files, or a library built at {rate:g} fps (python -m rgmt.motion convert FILES --fps {rate:g} -o LIB.pt)")
+    joints = int(library.frames["joint_pos"].shape[-1])
+    if joints != num_joints:
+        raise IncompatiblePolicyError(
+            f"the policy drives {num_joints} joints but the motions have {joints}", where,
+            f"give motions of the {g1.NUM_JOINTS}-DoF G1 (rgmt's readers pad 23-DoF files to 29 themselves)")
+
+
+def _weights_mismatch(module: nn.Module, state) -> str:
+    """What differs between a network and the weights offered for it, in a few words."""
+    if not isinstance(state, dict):
+        return f"the weights are a {type(state).__name__}, not a state dict"
+    mine = module.state_dict()
+    missing, unexpected = sorted(set(mine) - set(state)), sorted(set(state) - set(mine))
+    if missing or unexpected:
+        example = (missing or unexpected)[0]
+        return f"{len(missing)} weights missing, {len(unexpected)} unexpected, e.g. {example!r}"
+    for k, v in mine.items():
+        theirs = state[k]
+        if getattr(theirs, "shape", None) != v.shape:
+            return f"{k!r} is {tuple(getattr(theirs, 'shape', ()))} in the file, {tuple(v.shape)} in the network"
+    return "the weights do not load"
+
+
 def load_checkpoint_policy(path: str | Path, device: str | torch.device = "cpu", library=None) -> LoadedPolicy:
     """Rebuild the actor of a training checkpoint (``runs/.../checkpoints/last.pt``) in eval mode.
 
     The actor's specs depend on the observation layout only, not on the clips, so any
-    ``library`` (default: the bundled clips) serves to build it.
+    ``library`` (default: the bundled clips) serves to build it; it must be at the policy's
+    control rate (:func:`check_policy_fits`). A file that is not an rgmt checkpoint, or whose
+    weights do not fit the network its config describes, raises :class:`~rgmt.errors.CheckpointError`.
     """
     from rgmt.motion.library import MotionLibrary
     from rgmt.training.checkpoint import load_checkpoint
     from rgmt.training.config import TrainConfig
     from rgmt.training.environment import make_env
 
-    ckpt = load_checkpoint(path, map_location=device)
-    for key in ("config", "actor"):
-        if key not in ckpt:
-            raise ValueError(f"{path}: not an rgmt training checkpoint (no {key!r} entry)")
-    cfg = TrainConfig.from_dict(ckpt["config"])
+    ckpt = load_checkpoint(path, map_location=device, require=("config", "actor"))
+    try:
+        cfg = TrainConfig.from_dict(ckpt["config"])
+    except (TypeError, KeyError, AttributeError) as err:  # a config of another rgmt version or program
+        raise CheckpointError(path, f"its config is not one this rgmt reads ({brief(err)})") from err
     library = MotionLibrary.bundled(device=device) if library is None else library
+    check_policy_fits(path, library, g1.PHYSICS_DT * cfg.env.decimation)
     env = make_env(library, 1, cfg.env, cfg.transforms, device=str(device))
     try:
         actor = build_actor(cfg, env).to(device)
     finally:
         env.close()
-    actor.load_state_dict(ckpt["actor"])
+    try:
+        actor.load_state_dict(ckpt["actor"])
+    except (RuntimeError, KeyError, TypeError, AttributeError) as err:  # missing/unexpected keys, shapes
+        raise CheckpointError(path, f"its actor weights do not fit the network its config describes ({_weights_mismatch(actor, ckpt['actor'])})") from err
     actor.eval()
     averaged = ckpt.get("averaged") or (ckpt.get("release") or {}).get("averaged") or {}
     return LoadedPolicy(actor, cfg, int(ckpt.get("iteration", -1)), str(path), tuple(averaged.get("iterations", ())))
@@ -100,20 +142,23 @@ class OnnxPolicy:
             import onnxruntime as ort
         except ImportError as err:  # pragma: no cover - depends on the install
             raise ImportError("OnnxPolicy needs onnxruntime: pip install 'rgmt[deploy]'") from err
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"ONNX file not found: {path}")
+        path = require_file(path, "ONNX policy")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(num_threads)
         opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime's own error types: not a model, truncated, ...
+            raise CheckpointError(path, f"not an ONNX model onnxruntime can load ({brief(err)})",
+                                  "give a policy.onnx written by recipes/export_onnx.py") from err
         self.input_names = [i.name for i in self.session.get_inputs()]
         from rgmt.modules.actor_critic import TrackingActorNet
 
         known = set(TrackingActorNet.INPUT_KEYS.values())  # what an exported actor may read
         unknown = [n for n in self.input_names if n not in known]
         if unknown:
-            raise ValueError(f"{path}: unexpected ONNX inputs {unknown}; expected a subset of {sorted(known)}")
+            raise CheckpointError(path, f"unexpected ONNX inputs {unknown}; expected a subset of {sorted(known)}",
+                                  "give a policy.onnx written by recipes/export_onnx.py")
         self.path = str(path)
 
     def __call__(self, td: TensorDict) -> TensorDict:
@@ -135,13 +180,16 @@ class PolicyUnderTest:
     transforms_config: object  # TransformsConfig
 
 
-def _configs_for_onnx(path: str | Path, base):
-    """Env/transforms configs matching an exported policy's metadata (the rest: ``base``'s)."""
+def _configs_for_onnx(path: str | Path, base, library=None):
+    """Env/transforms configs matching an exported policy's metadata (the rest: ``base``'s);
+    with ``library``, first checks that the policy fits its motions (:func:`check_policy_fits`)."""
     import copy
 
     from rgmt.deploy.metadata import read_metadata
 
     meta = read_metadata(path)
+    if library is not None:
+        check_policy_fits(path, library, meta.control_dt, len(meta.joint_names))
     cfg = copy.deepcopy(base)
     cfg.transforms.history_length = meta.history_length
     cfg.transforms.history_padding = meta.history_padding
@@ -155,9 +203,11 @@ def _configs_for_onnx(path: str | Path, base):
     elif np.allclose(scale, scale[0]):
         cfg.env.action_scale = float(scale[0])
     else:
-        raise ValueError(f"{path}: per-joint action scale that is neither BeyondMimic's nor uniform; the env cannot reproduce it")
+        raise IncompatiblePolicyError("per-joint action scale that is neither BeyondMimic's nor uniform", path,
+                                      "the env cannot reproduce it; run the policy with rgmt.deploy.mujoco_runner")
     if abs(meta.control_dt - g1.CONTROL_DT) > 1e-9:
-        raise ValueError(f"{path}: control dt {meta.control_dt} differs from the env's {g1.CONTROL_DT}")
+        raise IncompatiblePolicyError(f"the policy acts every {meta.control_dt:g} s, the env every {g1.CONTROL_DT:g} s", path,
+                                      "run the policy with rgmt.deploy.mujoco_runner, which takes its timing from the metadata")
     return cfg
 
 
@@ -178,17 +228,21 @@ def resolve_policies(checkpoints=(), onnx=(), zero_policy: bool = False, device=
         names.add(name)
         return name
 
+    for path in checkpoints:  # every typo before the first (slow) load
+        require_file(path, "checkpoint")
+    for path in onnx:
+        require_file(path, "ONNX policy")
     first_cfg = None
     for path in checkpoints:
         lp = load_checkpoint_policy(path, device=device, library=library)
         first_cfg = first_cfg or lp.config
         out.append(PolicyUnderTest(unique(lp.label), lp.actor, lp.config.env, lp.config.transforms))
     for path in onnx:
-        cfg = _configs_for_onnx(path, TrainConfig())
+        cfg = _configs_for_onnx(path, TrainConfig(), library)
         out.append(PolicyUnderTest(unique(f"onnx:{Path(path).parent.name or Path(path).stem}"), OnnxPolicy(path), cfg.env, cfg.transforms))
     if zero_policy:
         cfg = first_cfg or TrainConfig()
         out.append(PolicyUnderTest(unique("zero-residual"), ZeroResidualPolicy(), cfg.env, cfg.transforms))
     if not out:
-        raise ValueError("no policy to evaluate: give --checkpoint, --onnx or --zero-policy")
+        raise FlagValueError("no policy to evaluate", "on the command line", "give --checkpoint, --onnx or --zero-policy")
     return out

@@ -13,7 +13,14 @@ import math
 from pathlib import Path
 from typing import Iterable, Mapping
 
+from rgmt.errors import FileError, MissingFileError
 from rgmt.evaluation.rollout import METRICS, EvaluationResult
+
+
+class EvaluationFileError(FileError, ValueError):
+    """An ``evaluation.json`` / ``metrics.json`` that is not one (a UserError: one line in a recipe)."""
+
+    default_hint = "give a training run folder or a recipes/evaluate.py --out folder"
 
 CSV_FIELDS = ("policy", "level", "name", "subset", "clips", "segments", "seeds", "frames") + tuple(
     x for m in METRICS for x in (m, m + "_std")
@@ -65,14 +72,25 @@ def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None =
     return "\n".join(lines)
 
 
+def _read_json(path: Path) -> dict:
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise EvaluationFileError(path, f"not valid JSON ({err})") from None
+    if not isinstance(doc, dict):
+        raise EvaluationFileError(path, f"holds a JSON {type(doc).__name__}, not an object")
+    return doc
+
+
 def load_run_evaluation(run_dir: str | Path) -> dict:
     """A training run's final evaluation (``RUN/evaluation.json``, written by ``Trainer.final_evaluation``)."""
     path = Path(run_dir) / "evaluation.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no final evaluation in this run folder (did the run finish with --run.evaluate true?)")
-    doc = json.loads(path.read_text())
+        raise MissingFileError(path, "no final evaluation in this run folder",
+                               "give a run that finished with --run.evaluate true, or a recipes/evaluate.py --out folder")
+    doc = _read_json(path)
     if "trained" not in doc or "per_clip" not in doc["trained"]:
-        raise ValueError(f"{path}: not a final evaluation (expected 'trained' with 'per_clip')")
+        raise EvaluationFileError(path, "not a final evaluation (expected 'trained' with 'per_clip')")
     return doc
 
 
@@ -89,9 +107,9 @@ def load_evaluations(folder: str | Path, name: str | None = None) -> dict[str, d
             out["zero-residual"] = doc["zero_residual"]
         return out
     path = folder / "metrics.json"
-    doc = json.loads(path.read_text())
+    doc = _read_json(path)
     if not isinstance(doc.get("policies"), dict) or not all("per_clip" in r for r in doc["policies"].values()):
-        raise ValueError(f"{path}: not an evaluation (expected 'policies', each with 'per_clip')")
+        raise EvaluationFileError(path, "not an evaluation (expected 'policies', each with 'per_clip')")
     return {f"{name}/{policy}": r for policy, r in doc["policies"].items()}
 
 

@@ -19,14 +19,16 @@ import json
 from pathlib import Path
 from typing import Sequence
 
+from rgmt.errors import FileError
+
 UNASSIGNED = "unassigned"
 
 
-class ManifestError(ValueError):
-    """A subset manifest that cannot be read or is ambiguous (names the file and the problem)."""
+class ManifestError(FileError, ValueError):
+    """A subset manifest that cannot be read or is ambiguous: ``ManifestError(path, problem, hint)``
+    (a :class:`~rgmt.errors.UserError`, so a recipe reports it in one line)."""
 
-    def __init__(self, path, problem: str):
-        super().__init__(f"{path}: {problem}")
+    default_hint = 'a manifest holds {"subset name": ["file name, clip name or glob", ...]}'
 
 
 def read_manifest(path: str | Path) -> dict[str, list[str]]:
@@ -34,7 +36,7 @@ def read_manifest(path: str | Path) -> dict[str, list[str]]:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ManifestError(path, "manifest not found") from None
+        raise ManifestError(path, "manifest not found", "check the path") from None
     except json.JSONDecodeError as err:
         raise ManifestError(path, f"not valid JSON ({err})") from None
     if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(x, str) for x in v) for v in data.values()):
@@ -57,7 +59,8 @@ def subsets_from_manifest(clips: Sequence, manifest: dict[str, list[str]], path=
         hits = [(s, p) for s, pats in manifest.items() for p in pats if _matches(p, c.name, c.source_path)]
         names = sorted({s for s, _ in hits})
         if len(names) > 1:
-            raise ManifestError(path, f"clip {c.name!r} ({c.source_path}) matches several subsets: {names}")
+            raise ManifestError(path, f"clip {c.name!r} ({c.source_path}) matches several subsets: {names}",
+                                "make each clip match one subset's entries")
         used.update(hits)
         out.append(names[0] if names else UNASSIGNED)
     unmatched = [f"{s}: {p}" for s, pats in manifest.items() for p in pats if (s, p) not in used]

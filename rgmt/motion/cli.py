@@ -12,10 +12,12 @@ import dataclasses
 import math
 import sys
 import textwrap
+import traceback
 from pathlib import Path
 from typing import Sequence, TextIO
 
-from rgmt.motion.clip import MotionClip, MotionFormatError
+from rgmt.errors import FlagValueError, UserError, check_range, debug_requested, run_main
+from rgmt.motion.clip import MotionClip
 from rgmt.motion.qc import QCConfig, QCReport, check_clips
 
 __all__ = ["main", "build_parser", "collect_clips", "format_table", "ClipEntry"]
@@ -40,7 +42,8 @@ exit status:
   {EXIT_OK}  everything was read (and, with --strict, every clip passed QC)
   {EXIT_QC_FAILED}  --strict and at least one clip failed QC ('convert' then writes nothing,
      unless --drop-failing removed the failing clips)
-  {EXIT_BAD_INPUT}  an input could not be read, or a usage error
+  {EXIT_BAD_INPUT}  an input could not be read, or a usage error (one line 'error: ...'; --debug
+     or RGMT_DEBUG=1 shows the traceback)
 
 QC settings can be changed with --qc NAME=VALUE (repeatable), e.g. --qc penetration_depth=0.08
 --qc downgrade=ground_penetration,body_penetration (report those as warnings). Settings (see
@@ -72,11 +75,11 @@ def _parse_qc(settings: Sequence[str]) -> QCConfig:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or name not in types:
-            raise ValueError(f"--qc {item!r}: expected NAME=VALUE with NAME one of: {', '.join(types)}")
+            raise FlagValueError(f"--qc is {item!r}", "on the command line", f"give NAME=VALUE with NAME one of: {', '.join(types)}")
         default = getattr(config, name)
         if isinstance(default, bool):
             if value.lower() not in ("1", "0", "true", "false", "yes", "no"):
-                raise ValueError(f"--qc {name}: expected true/false, got {value!r}")
+                raise FlagValueError(f"--qc {name} is {value!r}", "on the command line", "give true or false")
             changes[name] = value.lower() in ("1", "true", "yes")
         elif isinstance(default, tuple):
             changes[name] = tuple(v.strip() for v in value.split(",") if v.strip())
@@ -84,11 +87,13 @@ def _parse_qc(settings: Sequence[str]) -> QCConfig:
             try:
                 changes[name] = type(default)(value)
             except ValueError:
-                raise ValueError(f"--qc {name}: expected a number, got {value!r}") from None
+                raise FlagValueError(f"--qc {name} is {value!r}", "on the command line", "give a number") from None
     return config.replace(**changes)
 
 
 def _report_error(err: str, out: TextIO) -> None:
+    if debug_requested() and sys.exc_info()[0] is not None:  # --debug / RGMT_DEBUG=1: the handled error's traceback too
+        traceback.print_exc(file=out)
     print(f"error: {err}", file=out)
 
 
@@ -122,7 +127,7 @@ def collect_clips(
             continue
         try:
             files.extend(expand_motion_paths(p))
-        except FileNotFoundError as exc:
+        except (UserError, FileNotFoundError) as exc:
             bad(str(exc))
     it = files
     if progress and len(files) > 1:
@@ -135,7 +140,7 @@ def collect_clips(
             override = source_fps if f.suffix.lower() in _RATELESS_SUFFIXES else None
             for raw in read_motion_file(f, fps=override):
                 entries.append(ClipEntry(build_clip(raw, fps=fps, fk=fk), float(raw.fps)))
-        except MotionFormatError as exc:
+        except UserError as exc:  # names the file: MotionFormatError, UnknownFormatError, ...
             bad(str(exc))
         except (OSError, ValueError, KeyError, RuntimeError) as exc:  # e.g. a clip too short to resample
             bad(f"{f}: {type(exc).__name__}: {exc}")
@@ -235,6 +240,14 @@ def _add_crouch_parser(sub) -> None:
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None, err: TextIO | None = None) -> int:
+    """Run the command; returns the exit status (see ``--help``). A usage error the parser does
+    not catch (a flag out of range, a crouch that cannot start) is one line ``error: ...`` on
+    ``err`` and status 2 (:func:`rgmt.errors.run_main`); ``--debug`` shows its traceback."""
+    err_stream = sys.stderr if err is None else err
+    return run_main(lambda args: _main(args, out, err), argv, stream=err_stream)
+
+
+def _main(argv: Sequence[str], out: TextIO | None, err: TextIO | None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     parser = build_parser()
@@ -244,13 +257,10 @@ def main(argv: Sequence[str] | None = None, out: TextIO | None = None, err: Text
         return int(exc.code or 0)
     if args.command == "crouch":
         return _crouch(args, out, err)
-    try:
-        config = _parse_qc(args.qc)
-        if args.fps <= 0 or not math.isfinite(args.fps) or (args.source_fps is not None and args.source_fps <= 0):
-            raise ValueError("--fps and --source-fps must be positive")
-    except (ValueError, KeyError) as exc:
-        _report_error(str(exc), err)
-        return EXIT_BAD_INPUT
+    config = _parse_qc(args.qc)
+    check_range("--fps", args.fps, low=0.0, low_open=True, hint="the control rate, e.g. 50")
+    if args.source_fps is not None:
+        check_range("--source-fps", args.source_fps, low=0.0, low_open=True, hint="the files' frame rate, e.g. 30")
     try:
         return _run(args, config, out, err)
     except _Abort as stop:

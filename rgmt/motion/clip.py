@@ -13,14 +13,12 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from rgmt.errors import MotionFileError
 
-class MotionFormatError(ValueError):
-    """A motion file could not be read; the message names the file and the problem."""
 
-    def __init__(self, path: str, problem: str):
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{path}: {problem}")
+# A motion file that could not be read: ``MotionFormatError(path, problem, hint=None)``, with
+# ``.path`` and ``.problem``; a ValueError and a UserError (reported in one line by the recipes).
+MotionFormatError = MotionFileError
 
 
 @dataclass

@@ -16,6 +16,7 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
+from rgmt.errors import MotionFileError, brief, require_file
 from rgmt.motion.clip import MotionClip
 from rgmt.robot import g1
 
@@ -67,6 +68,8 @@ class MotionLibrary:
         self.clips = tuple(clips)
         self.fps = float(fps)
         self.body_names = tuple(body_names)
+        # where it was loaded from ("" if built here): what errors about the motions name
+        self.source = ""
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -111,7 +114,10 @@ class MotionLibrary:
         adds every clip's left-right mirror image (``<name>~mirror``)."""
         from rgmt.motion.preprocess import load_motions
 
-        return cls.from_clips(load_motions(paths, fps=fps, progress=progress, mirror=mirror), device=device, **kwargs)
+        lib = cls.from_clips(load_motions(paths, fps=fps, progress=progress, mirror=mirror), device=device, **kwargs)
+        names = [str(paths)] if isinstance(paths, (str, Path)) else [str(p) for p in paths]
+        lib.source = names[0] + (f" and {len(names) - 1} more" if len(names) > 1 else "") if names else ""
+        return lib
 
     @classmethod
     def bundled(cls, fps: float = 50.0, device="cpu", mirror: bool = False) -> "MotionLibrary":
@@ -162,20 +168,28 @@ class MotionLibrary:
 
     @classmethod
     def load(cls, path: str | Path, device: torch.device | str = "cpu") -> "MotionLibrary":
-        path = Path(path)
+        """A library :meth:`save` wrote (memory-mapped); a file that is not one raises
+        :class:`~rgmt.errors.MotionFileError` naming it. The library's :attr:`source` is the path."""
+        path = require_file(path, "motion library")
+        hint = "give a library written by MotionLibrary.save or python -m rgmt.motion convert FILES -o LIB.pt"
         try:
             payload = torch.load(path, map_location="cpu", mmap=True, weights_only=True)
         except Exception as err:  # corrupt or not a torch file
-            raise ValueError(f"{path}: not a saved rgmt MotionLibrary ({err})") from err
+            raise MotionFileError(path, f"not a saved rgmt MotionLibrary ({brief(err)})", hint) from err
         if not isinstance(payload, dict) or payload.get("version") != _FILE_VERSION:
-            raise ValueError(f"{path}: not a saved rgmt MotionLibrary (version {payload.get('version') if isinstance(payload, dict) else None})")
+            version = payload.get("version") if isinstance(payload, dict) else None
+            raise MotionFileError(path, f"not a saved rgmt MotionLibrary (version {version}, this rgmt reads {_FILE_VERSION})", hint)
         clips = [ClipInfo(**{**c, "padded_joints": tuple(c["padded_joints"])}) for c in json.loads(payload["clips"])]
         n = int(payload["clip_length"].sum())
         frames = TensorDict(payload["frames"], batch_size=[n]).to(device)
-        return cls(frames, payload["clip_start"], payload["clip_length"], clips, payload["fps"], payload["body_names"])
+        lib = cls(frames, payload["clip_start"], payload["clip_length"], clips, payload["fps"], payload["body_names"])
+        lib.source = str(path)
+        return lib
 
     def to(self, device: torch.device | str) -> "MotionLibrary":
-        return MotionLibrary(self.frames.to(device), self.clip_start, self.clip_length, self.clips, self.fps, self.body_names)
+        lib = MotionLibrary(self.frames.to(device), self.clip_start, self.clip_length, self.clips, self.fps, self.body_names)
+        lib.source = self.source
+        return lib
 
     # ------------------------------------------------------------------ facts
     @property

@@ -20,11 +20,19 @@ import os
 import re
 from pathlib import Path
 
+from rgmt.errors import MissingFileError, MotionFileError
+
 _SET_SPEC = re.compile(r"^(?P<path>.+\.json):(?P<name>[A-Za-z0-9_.-]+)$")
 
 
-class MotionSetError(ValueError):
-    """A motion-set file that cannot be read as one (names the file and the problem)."""
+_LAYOUT = 'a motion-set file holds {"root": FOLDER, "sets": {NAME: [motion paths]}}'
+
+
+class MotionSetError(MotionFileError):
+    """A motion-set file that cannot be read as one: ``MotionSetError(path, problem, hint)``
+    (a :class:`~rgmt.errors.MotionFileError`, so a ValueError reported in one line)."""
+
+    default_hint = _LAYOUT
 
 
 def is_motion_set_spec(spec) -> bool:
@@ -35,16 +43,16 @@ def read_motion_sets(path: str | Path) -> tuple[Path, dict[str, list[str]]]:
     """(root folder, {set name: entries}) of a motion-set file."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"motion-set file does not exist: {path}")
+        raise MissingFileError(path, "motion-set file does not exist")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as err:
-        raise MotionSetError(f"{path}: not valid JSON ({err})") from err
+        raise MotionSetError(path, f"not valid JSON ({err})") from err
     if not isinstance(data, dict) or not isinstance(data.get("sets"), dict) or not data["sets"]:
-        raise MotionSetError(f'{path}: expected {{"root": FOLDER, "sets": {{NAME: [motion paths]}}}}')
+        raise MotionSetError(path, "not a motion-set file (no non-empty 'sets' object)")
     for name, entries in data["sets"].items():
         if not isinstance(entries, list) or not entries or not all(isinstance(e, str) and e for e in entries):
-            raise MotionSetError(f"{path}: set {name!r} must be a non-empty list of motion paths")
+            raise MotionSetError(path, f"set {name!r} must be a non-empty list of motion paths")
     root = Path(data.get("root", "."))
     root = Path(os.path.normpath(root if root.is_absolute() else path.parent / root))
     return root, {k: list(v) for k, v in data["sets"].items()}
@@ -54,11 +62,11 @@ def expand_motion_set(spec: str | Path) -> list[str]:
     """``FILE.json:SET`` → the set's motion specs with ``root`` applied (each checked to exist)."""
     m = _SET_SPEC.match(str(spec))
     if m is None:
-        raise MotionSetError(f"{spec}: not a motion-set reference (FILE.json:SET)")
+        raise MotionSetError(spec, "not a motion-set reference", "write FILE.json:SET")
     path, name = Path(m["path"]), m["name"]
     root, sets = read_motion_sets(path)
     if name not in sets:
-        raise MotionSetError(f"{path}: no set named {name!r}; sets: {', '.join(sets)}")
+        raise MotionSetError(path, f"no set named {name!r}", f"give one of its sets: {', '.join(sets)}")
     from rgmt.motion.selection import parse_motion_spec
 
     out = []
@@ -66,7 +74,8 @@ def expand_motion_set(spec: str | Path) -> list[str]:
         full = str(root / entry)
         target = parse_motion_spec(full).path
         if not target.exists():
-            raise FileNotFoundError(f"{path}: set {name!r} entry {entry!r} does not exist ({target}; root {root})")
+            raise MissingFileError(path, f"set {name!r} entry {entry!r} does not exist ({target}; root {root})",
+                                   "fix the entry or the file's root folder")
         out.append(full)
     return out
 

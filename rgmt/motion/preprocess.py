@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from rgmt.errors import MissingFileError
 from rgmt.math.quaternion import angular_velocity_from_quats, quat_apply_inverse, quat_make_continuous
 from rgmt.motion.clip import MotionClip, MotionFormatError, RawMotion
 from rgmt.motion.kinematics import ForwardKinematics
@@ -134,13 +135,34 @@ def expand_motion_paths(paths: str | Path | list[str | Path] | tuple) -> list[Pa
         if p.is_dir():
             found = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in SUPPORTED_SUFFIXES)
             if not found:
-                raise FileNotFoundError(f"{p}: folder contains no motion files ({', '.join(SUPPORTED_SUFFIXES)})")
+                raise MissingFileError(p, f"folder contains no motion files ({', '.join(SUPPORTED_SUFFIXES)})",
+                                       "give the folder that holds them, or the files")
             out.extend(found)
         elif p.is_file():
             out.append(p)
         else:
-            raise FileNotFoundError(f"motion path does not exist: {p}")
+            raise MissingFileError(p, "motion path does not exist")
     return out
+
+
+def check_motion_sources(specs) -> None:
+    """Every motion source in ``specs`` exists and has an extension rgmt reads, without reading
+    any file: what a training run checks before it creates its folder, so a typo or a wrong file
+    ends it in a second with a one-line error (:mod:`rgmt.errors`) rather than minutes later.
+    Takes what :func:`read_raw_motions` takes; a saved library (``.pt``) only has to exist."""
+    from rgmt.errors import require_file
+    from rgmt.motion.formats import supported_extensions, unknown_extension
+    from rgmt.motion.motion_sets import expand_motion_specs
+    from rgmt.motion.selection import parse_motion_spec
+
+    known = set(supported_extensions())
+    for spec in map(parse_motion_spec, expand_motion_specs(specs)):
+        if spec.path.suffix == ".pt":
+            require_file(spec.path, "motion library")
+            continue
+        for f in expand_motion_paths(spec.path):
+            if f.suffix.lower() not in known:
+                raise unknown_extension(f)
 
 
 def read_raw_motions(paths, source_fps: float | None = None, progress: bool = False) -> list[RawMotion]:
@@ -155,7 +177,8 @@ def read_raw_motions(paths, source_fps: float | None = None, progress: bool = Fa
     for spec in map(parse_motion_spec, paths):
         files = expand_motion_paths(spec.path)
         if spec.frames is not None and (len(files) != 1 or spec.path.is_dir()):
-            raise ValueError(f"{spec}: a frame range needs one motion file, {spec.path} is a folder")
+            raise MotionFormatError(spec.path, f"{spec}: a frame range needs one motion file, and this is a folder",
+                                    "give the range on a file inside it (FILE.csv[START:END])")
         jobs += [(f, spec.frames) for f in files]
     it = jobs
     if progress and len(jobs) > 1:

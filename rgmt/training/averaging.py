@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from rgmt.errors import CheckpointError, require_file
 from rgmt.training.checkpoint import file_sha256, load_checkpoint, training_cost
 
 # what makes two checkpoints the same policy: the network and what it observes
@@ -72,14 +73,11 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
     config, history and normaliser statistics); ``averaged`` records the sources."""
     if len(paths) < 2:
         raise ValueError("averaging needs at least two checkpoints")
-    paths = [Path(p) for p in paths]
-    ckpts = [load_checkpoint(p) for p in paths]
+    paths = [require_file(p, "checkpoint") for p in paths]  # every typo before the first (slow) load
+    ckpts = [load_checkpoint(p, require=("config", "actor", "iteration")) for p in paths]
     for p, c in zip(paths, ckpts):
-        missing = [k for k in ("config", "actor", "iteration") if k not in c]
-        if missing:
-            raise ValueError(f"{p}: not an rgmt training checkpoint (no {', '.join(missing)})")
         if "averaged" in c or "release" in c:
-            raise ValueError(f"{p}: already an averaged or released policy; average the run's own checkpoints")
+            raise CheckpointError(p, "already an averaged or released policy", "average the run's own checkpoints")
     samples = [training_cost(c)[0] for c in ckpts]
     order = sorted(range(len(ckpts)), key=lambda i: samples[i])
     paths, ckpts, samples = [paths[i] for i in order], [ckpts[i] for i in order], [samples[i] for i in order]

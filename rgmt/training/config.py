@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 from typing import Any, get_args, get_origin, get_type_hints
 
 from rgmt.envs.config import G1TrackingEnvConfig
-from rgmt.modules.actor_critic import ModelConfig
+from rgmt.envs.sim import SIM_BACKENDS
+from rgmt.errors import FlagValueError, check_choice, check_range
+from rgmt.modules.actor_critic import COMMAND_ENCODERS, HISTORY_ENCODERS, ModelConfig
 from rgmt.objectives.curriculum import CurriculumConfig
 from rgmt.objectives.ppo import PPOConfig
 from rgmt.transforms import TransformsConfig
@@ -338,7 +340,7 @@ def apply_overrides(cfg: Any, namespace: argparse.Namespace, prefix: str = "") -
             if seq is not tp and value == [None]:
                 value = None  # --field none
             elif None in value:
-                raise ValueError(f"--{path}: 'none' stands alone (the field is None), got {value}")
+                raise FlagValueError(f"--{path} is {value}", "on the command line", "'none' stands alone (the field is None)")
             else:
                 value = tuple(value) if get_origin(seq) is tuple else list(value)
         setattr(cfg, name, value)
@@ -393,7 +395,38 @@ def parse_config(argv: list[str] | None, defaults: TrainConfig, description: str
         cfg.run.device = ns.device
     if ns.env_device is not None:
         cfg.run.env_device = ns.env_device
+    validate_config(cfg)
     return cfg, ns
+
+
+LOGGERS = ("wandb", "csv", "none")
+
+
+def validate_config(cfg: TrainConfig) -> None:
+    """Refuse values no run can use, before anything is built: a count below 1, a rate or
+    probability out of its range, a name that is not one of the choices. Each raises
+    :class:`~rgmt.errors.FlagValueError` naming the flag and what it takes, which a recipe prints
+    in one line (the alternative is a ZeroDivisionError or an empty batch minutes later).
+    :func:`parse_config` calls it on the resolved config."""
+    run, ppo, env = cfg.run, cfg.ppo, cfg.env
+    for flag, value in (("--run.num_envs", run.num_envs), ("--run.iterations", run.iterations),
+                        ("--run.checkpoint_every", run.checkpoint_every), ("--run.eval_seeds", run.eval_seeds),
+                        ("--ppo.steps_per_env", ppo.steps_per_env), ("--ppo.epochs", ppo.epochs),
+                        ("--ppo.minibatches", ppo.minibatches), ("--env.decimation", env.decimation)):
+        check_range(flag, value, low=1)
+    for flag, value in (("--run.stop_at", run.stop_at), ("--run.eval_max_segments_per_clip", run.eval_max_segments_per_clip),
+                        ("--run.torch_threads", run.torch_threads), ("--env.num_threads", env.num_threads)):
+        check_range(flag, value, low=0, hint="0: the default")
+    for flag, value in (("--ppo.lr", ppo.lr), ("--ppo.clip_epsilon", ppo.clip_epsilon), ("--ppo.target_kl", ppo.target_kl),
+                        ("--run.eval_segment_s", run.eval_segment_s), ("--run.dist_timeout_s", run.dist_timeout_s)):
+        check_range(flag, float(value), low=0.0, low_open=True)
+    for flag, value in (("--ppo.gamma", ppo.gamma), ("--ppo.lmbda", ppo.lmbda),
+                        ("--env.fall_recovery.probability", env.fall_recovery.probability)):
+        check_range(flag, float(value), low=0.0, high=1.0)
+    check_choice("--run.logger", run.logger, LOGGERS)
+    check_choice("--arch.history_encoder", cfg.arch.history_encoder, HISTORY_ENCODERS)
+    check_choice("--arch.command_encoder", cfg.arch.command_encoder, COMMAND_ENCODERS)
+    check_choice("--env.sim", env.sim, sorted(SIM_BACKENDS))
 
 
 # What a resumed run may change: how long it runs and what it writes. Only ``run.iterations`` also
@@ -412,8 +445,8 @@ def resume_overrides(cfg: TrainConfig, overridden: list[str]) -> dict[str, Any]:
     run learns (``--ppo.lr``, ``--env.*``...) is an error rather than silently ignored."""
     bad = [p for p in overridden if p not in RESUMABLE_FIELDS]
     if bad:
-        raise ValueError(f"--resume continues the run with its saved config; these flags cannot change it: "
-                         f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)})")
+        raise FlagValueError(f"--resume continues the run with its saved config; these flags cannot change it: "
+                             f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)})")
     return {path: getattr(*_owner(cfg, path)) for path in overridden}
 
 

@@ -29,7 +29,9 @@ from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from rgmt.envs.tracking_env import REWARD_TERMS, make_library
+from rgmt.errors import FlagValueError, require_file
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
+from rgmt.motion.preprocess import check_motion_sources
 from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
 from rgmt.training.checkpoint import load_checkpoint, pretraining_record, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig, apply_resume_overrides
@@ -55,9 +57,9 @@ class Trainer:
                  overrides: dict | None = None):
         ckpt = load_checkpoint(resume) if resume else None
         if ckpt is not None and not {"critic", "optimizer", "rng"} <= set(ckpt):
-            raise ValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released or averaged "
-                             "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
-                             "and --run.init_from, and cannot be resumed")
+            raise FlagValueError(f"{resume}: holds no training state (critic, optimiser, RNG); a released or averaged "
+                                 "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
+                                 "and --run.init_from, and cannot be resumed")
         self._schedule_note = ""
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
@@ -72,25 +74,29 @@ class Trainer:
         self.cfg = cfg
         run = cfg.run
         if run.stop_at < 0:
-            raise ValueError(f"--run.stop_at must be >= 0 (0: run to --run.iterations), got {run.stop_at}")
+            raise FlagValueError(f"--run.stop_at must be >= 0 (0: run to --run.iterations), got {run.stop_at}")
+        # every file the run reads exists, before its folder is made or anything is built
+        check_motion_sources(list(run.motions))
+        if run.init_from and ckpt is None:
+            require_file(run.init_from, "--run.init_from checkpoint")
         if run.torch_threads > 0:
             torch.set_num_threads(run.torch_threads)
         self.dist = setup_distributed(run.device.split(":")[0], run.dist_timeout_s)
         self.quiet = quiet or not self.dist.is_main
         if ckpt is not None and int(ckpt.get("world_size", 1)) != self.dist.world_size:
-            raise ValueError(f"{resume}: the run was saved by {ckpt.get('world_size', 1)} process(es) and resumes with "
-                             f"{self.dist.world_size}; resume with the same torchrun --nproc_per_node x --nnodes")
+            raise FlagValueError(f"{resume}: the run was saved by {ckpt.get('world_size', 1)} process(es) and resumes with "
+                                 f"{self.dist.world_size}; resume with the same torchrun --nproc_per_node x --nnodes")
         torch.manual_seed(run.seed + self.dist.rank)
         self.placement = resolve_placement(run.device, run.env_device, self.dist.local_rank, self.dist.world_size)
         self.device, self.env_device = self.placement.learner, self.placement.env
         self.run_dir = Path(self.dist.broadcast(run.run_dir or str(default_run_dir(run.name))))
         run.run_dir = str(self.run_dir)
-        if self.dist.is_main:
-            (self.run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-            (self.run_dir / "config.json").write_text(json.dumps({**cfg.to_dict(), "world_size": self.dist.world_size}, indent=2))
 
         # --- data, env, model, objective
         self.library = make_library(list(run.motions) or None, self.env_device, mirror=run.mirror_motions)
+        if self.dist.is_main:  # after the motions are read: a malformed file leaves no run folder behind
+            (self.run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "config.json").write_text(json.dumps({**cfg.to_dict(), "world_size": self.dist.world_size}, indent=2))
         self.env = make_env(self.library, run.num_envs, cfg.env, cfg.transforms, device=str(self.env_device), seed=run.seed + self.dist.rank)
         self.actor, self.critic = make_actor_critic(
             self.env.observation_spec, self.env.action_spec,
@@ -140,29 +146,29 @@ class Trainer:
     def _init_weights(self, path: str, src: dict) -> dict:
         """Fine-tuning (``run.init_from``): the actor's and critic's weights from another checkpoint."""
         if "actor" not in src or "config" not in src:
-            raise ValueError(f"--run.init_from {path}: not an rgmt checkpoint (it has no actor or config)")
+            raise FlagValueError(f"--run.init_from {path}: not an rgmt checkpoint (it has no actor or config)")
         mine, theirs = self.cfg.to_dict(), src["config"]
         diff = [f"{sec}.{k}: {theirs.get(sec, {}).get(k)!r} there, {v!r} here" for sec in ("arch", "model")
                 for k, v in mine[sec].items() if _plain(theirs.get(sec, {}).get(k)) != _plain(v)]
         if diff:
-            raise ValueError(f"--run.init_from {path}: the network differs from this run's, so its weights do not fit: " + "; ".join(diff))
+            raise FlagValueError(f"--run.init_from {path}: the network differs from this run's, so its weights do not fit: " + "; ".join(diff))
         try:
             self.actor.load_state_dict(src["actor"])
             if "critic" in src:
                 self.critic.load_state_dict(src["critic"])
         except RuntimeError as err:  # e.g. another observation layout (transforms.ref_root_orientation)
-            raise ValueError(f"--run.init_from {path}: its weights do not fit this run's network ({err})") from None
+            raise FlagValueError(f"--run.init_from {path}: its weights do not fit this run's network ({err})") from None
         return pretraining_record(path, src)
 
     def _init_optimizer(self, path: str, src: dict) -> None:
         """``run.init_optimizer``: the optimiser's moments and the adaptive lr of ``path`` (a training checkpoint)."""
         if "optimizer" not in src or "lr_schedule" not in src:
-            raise ValueError(f"--run.init_optimizer: {path} holds no optimiser state (an averaged checkpoint or a "
-                             "release keeps only weights); leave --run.init_optimizer false")
+            raise FlagValueError(f"--run.init_optimizer: {path} holds no optimiser state (an averaged checkpoint or a "
+                                 "release keeps only weights); leave --run.init_optimizer false")
         try:
             self.optimizer.load_state_dict(src["optimizer"])
         except ValueError as err:
-            raise ValueError(f"--run.init_optimizer: the optimiser state of {path} does not fit this run's ({err})") from None
+            raise FlagValueError(f"--run.init_optimizer: the optimiser state of {path} does not fit this run's ({err})") from None
         self.lr_schedule.load_state_dict(src["lr_schedule"])
 
     def _restart_episodes(self, iteration: int) -> None:

@@ -24,8 +24,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from rgmt.errors import UnknownFormatError
 from rgmt.motion.clip import MotionFormatError, RawMotion
-from rgmt.motion.formats._common import decode_names, fail, load_npz, load_pickle_any
+from rgmt.motion.formats._common import check_readable, decode_names, load_npz, load_pickle_any
 from rgmt.motion.formats.gmr_pickle import gmr_from_object, is_gmr_object, read_gmr_pickle
 from rgmt.motion.formats.holosoma_npz import read_holosoma_npz
 from rgmt.motion.formats.lafan_csv import read_lafan_csv
@@ -44,6 +45,8 @@ __all__ = [
     "read_gmr_pickle",
     "read_phc_joblib",
     "MotionFormatError",
+    "UnknownFormatError",
+    "supported_extensions",
 ]
 
 Reader = Callable[..., "list[RawMotion]"]
@@ -89,12 +92,12 @@ def _pickle_format(path: Path, obj) -> str:
         return "phc_joblib"
     if isinstance(obj, dict):
         keys = ", ".join(map(str, list(obj.keys())[:12]))
-        raise fail(
+        raise UnknownFormatError(
             path,
             "pickle is neither a GMR dict (needs 'root_pos' and 'dof_pos') nor a PHC dict of clips "
             f"(each with 'root_trans_offset' and 'dof'); top-level keys: {keys or 'none'}",
         )
-    raise fail(path, f"pickle holds a {type(obj).__name__}, expected a dict (GMR or PHC format)")
+    raise UnknownFormatError(path, f"pickle holds a {type(obj).__name__}, expected a dict (GMR or PHC format)")
 
 
 def detect_format(path: str | Path) -> str:
@@ -103,15 +106,28 @@ def detect_format(path: str | Path) -> str:
     ext = path.suffix.lower()
     if ext in _USER_EXTENSIONS:
         return _USER_EXTENSIONS[ext]
-    if not path.is_file():
-        raise fail(path, "file not found")
+    check_readable(path)
     if ext == ".csv":
         return "lafan_csv"
     if ext == ".npz":
         return _npz_format(path)
     if ext in PICKLE_EXTENSIONS:
         return _pickle_format(path, load_pickle_any(path))
-    raise fail(path, f"unknown extension {ext or '(none)'!r}; supported: .csv, .npz, {', '.join(PICKLE_EXTENSIONS)}" + (f", {', '.join(sorted(_USER_EXTENSIONS))}" if _USER_EXTENSIONS else ""))
+    raise unknown_extension(path)
+
+
+def unknown_extension(path: str | Path) -> UnknownFormatError:
+    """The error for a file whose extension no reader claims (what :func:`detect_format` raises)."""
+    ext = Path(path).suffix.lower()
+    return UnknownFormatError(
+        path, f"unknown extension {ext or '(none)'!r} for a motion file",
+        f"give a {', '.join(supported_extensions())} file, or add a reader for it (rgmt.motion.formats.register_reader)",
+    )
+
+
+def supported_extensions() -> list[str]:
+    """The file extensions rgmt reads motions from: the built-in ones, then the registered ones."""
+    return [".csv", ".npz", *PICKLE_EXTENSIONS, *sorted(set(_USER_EXTENSIONS) - {".csv", ".npz", *PICKLE_EXTENSIONS})]
 
 
 def read_motion_file(path: str | Path, fps: float | None = None, format: str | None = None) -> list[RawMotion]:
@@ -119,13 +135,12 @@ def read_motion_file(path: str | Path, fps: float | None = None, format: str | N
     path = Path(path)
     if format is not None:
         if format not in READERS:
-            raise fail(path, f"unknown format {format!r}; known formats: {', '.join(sorted(READERS))}")
+            raise UnknownFormatError(path, f"unknown format {format!r}", f"give one of: {', '.join(sorted(READERS))}")
         return READERS[format](path, fps=fps)
     ext = path.suffix.lower()
     if ext in PICKLE_EXTENSIONS and ext not in _USER_EXTENSIONS:
         # Load once and dispatch on content (unless the user replaced a built-in pickle reader).
-        if not path.is_file():
-            raise fail(path, "file not found")
+        check_readable(path)
         obj = load_pickle_any(path)
         fmt = _pickle_format(path, obj)
         if fmt == "gmr_pkl" and READERS.get(fmt) is read_gmr_pickle:

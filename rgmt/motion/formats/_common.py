@@ -24,9 +24,26 @@ ZERO_QUAT_NORM = 1e-6
 QUAT_NORM_RECORD_TOL = 1e-3
 
 
-def fail(path: str | Path, problem: str) -> MotionFormatError:
-    """Build the error (callers ``raise fail(...)`` so the traceback points at the check)."""
-    return MotionFormatError(str(path), problem)
+def fail(path: str | Path, problem: str, hint: str | None = None) -> MotionFormatError:
+    """Build the error (callers ``raise fail(...)`` so the traceback points at the check);
+    ``hint`` says what to do (default: :attr:`MotionFileError.default_hint <rgmt.errors.MotionFileError>`)."""
+    return MotionFormatError(str(path), problem, hint)
+
+
+def check_readable(path: str | Path) -> Path:
+    """``path`` if it is a readable file, else the error a reader raises for it (never a bare
+    OSError from deep inside numpy or joblib): missing, a folder, or no permission."""
+    path = Path(path)
+    if not path.exists():
+        raise fail(path, "file not found", "check the path")
+    if path.is_dir():
+        raise fail(path, "is a folder, not a motion file", "give a file inside it")
+    try:
+        with path.open("rb"):
+            pass
+    except OSError as err:
+        raise fail(path, f"cannot be read ({err.strerror or type(err).__name__})", "check its permissions") from None
+    return path
 
 
 def as_array(path: str | Path, value: Any, field: str) -> np.ndarray:
@@ -274,8 +291,7 @@ def load_pickle_any(path: str | Path) -> Any:
     import joblib
 
     path = Path(path)
-    if not path.is_file():
-        raise fail(path, "file not found")
+    check_readable(path)
     errors = []
     try:
         return joblib.load(path)
@@ -294,8 +310,7 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
     import zipfile
 
     path = Path(path)
-    if not path.is_file():
-        raise fail(path, "file not found")
+    check_readable(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             keys = list(z.files)

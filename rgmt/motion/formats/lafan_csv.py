@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from rgmt.motion.clip import RawMotion
-from rgmt.motion.formats._common import fail, make_raw, quat_to_wxyz_tensor, resolve_fps
+from rgmt.motion.formats._common import check_readable, fail, make_raw, quat_to_wxyz_tensor, resolve_fps
 from rgmt.robot.g1 import JOINT_NAMES
 
 __all__ = ["read_lafan_csv", "write_lafan_csv", "LAFAN_FPS", "LAFAN_COLUMNS"]
@@ -23,6 +23,9 @@ SOURCE_FORMAT = "lafan_csv"
 LAFAN_FPS = 30.0
 LAFAN_COLUMNS: tuple[str, ...] = ("root_x", "root_y", "root_z", "quat_x", "quat_y", "quat_z", "quat_w") + JOINT_NAMES
 _NCOL = len(LAFAN_COLUMNS)  # 36
+# What to do about a CSV that is not laid out as one: the layout, in one line.
+LAYOUT_HINT = (f"a LAFAN1-G1 CSV has {_NCOL} comma-separated numbers per line and no header: "
+               "root x y z, root quaternion x y z w, the 29 joint angles")
 
 
 def _data_lines(text: str):
@@ -38,17 +41,18 @@ def _diagnose(path: Path) -> None:
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
-        raise fail(path, f"not a text CSV file (undecodable byte at offset {exc.start})") from None
+        raise fail(path, f"not a text CSV file (undecodable byte at offset {exc.start})", LAYOUT_HINT) from None
     for lineno, s in _data_lines(text):
         cells = s.split(",")
         if len(cells) != _NCOL:
-            raise fail(path, f"line {lineno}: expected {_NCOL} columns, got {len(cells)}")
+            raise fail(path, f"line {lineno}: expected {_NCOL} columns, got {len(cells)}", LAYOUT_HINT)
         for j, c in enumerate(cells):
             try:
                 float(c)
             except ValueError:
                 hint = " (the format has no header line)" if lineno == 1 else ""
-                raise fail(path, f"line {lineno}, column {j + 1} ({LAFAN_COLUMNS[j]}): non-numeric cell {c.strip()!r}{hint}") from None
+                raise fail(path, f"line {lineno}, column {j + 1} ({LAFAN_COLUMNS[j]}): non-numeric cell {c.strip()!r}{hint}",
+                           LAYOUT_HINT) from None
 
 
 def _line_of_row(path: Path, row: int) -> int:
@@ -61,8 +65,7 @@ def _line_of_row(path: Path, row: int) -> int:
 
 def read_lafan_csv(path: str | Path, fps: float | None = None) -> list[RawMotion]:
     path = Path(path)
-    if not path.is_file():
-        raise fail(path, "file not found")
+    check_readable(path)
     fps_val, meta = resolve_fps(path, None, fps, default=LAFAN_FPS)
     try:
         with warnings.catch_warnings():  # an empty file warns; it is reported as an error below
@@ -70,12 +73,12 @@ def read_lafan_csv(path: str | Path, fps: float | None = None) -> list[RawMotion
             data = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2, comments="#")
     except (ValueError, UnicodeDecodeError):
         _diagnose(path)
-        raise fail(path, "could not parse the CSV") from None  # _diagnose found nothing specific
+        raise fail(path, "could not parse the CSV", LAYOUT_HINT) from None  # _diagnose found nothing specific
     if data.size == 0:
         raise fail(path, "no data rows (empty file)")
     if data.shape[1] != _NCOL:
         _diagnose(path)
-        raise fail(path, f"expected {_NCOL} columns, got {data.shape[1]}")
+        raise fail(path, f"expected {_NCOL} columns, got {data.shape[1]}", LAYOUT_HINT)
     if data.shape[0] < 2:
         raise fail(path, f"only {data.shape[0]} frame(s); a motion needs at least 2")
     bad = ~np.isfinite(data)
