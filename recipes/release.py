@@ -15,10 +15,17 @@ Writes into ``OUT``:
 * ``evaluation/`` (``recipes/evaluate.py`` on ``--motions``: each ``FILE.json:SET`` is a subset of
   the tables) and ``evaluation.md``: per subset, the policy against the zero-residual policy and
   every ``--peer``, as Markdown tables for the model card, each followed by the success on the
-  upright, crouching and floating-start segments apart.
+  upright, crouching and floating-start segments apart;
+* ``MODEL_CARD.md`` (``rgmt.evaluation.model_card``): the summary a user decides on (what it
+  tracks, how well on the subsets it never trained on), the tables, how to run it and its limits,
+  then training, data and provenance. ``--card-notes NOTES.md`` adds the hand-written parts
+  (``## Summary``, ``## Limits``, ``## Data``, ...) so that a re-release keeps them. A card
+  already in ``OUT`` may be hand-edited, so it stays: the new one is written beside it as
+  ``MODEL_CARD.generated.md`` unless ``--overwrite-card``.
 
-``--skip-evaluation`` only writes the policy files (e.g. to refresh them without re-running the
-evaluation). ``--baselines EARLIER/evaluation/metrics.json`` reuses an earlier release's
+``--skip-evaluation`` only writes the policy files and the card (e.g. to refresh them without
+re-running the evaluation; the card uses an ``evaluation/`` already there, or says it was not
+evaluated). ``--baselines EARLIER/evaluation/metrics.json`` reuses an earlier release's
 zero-residual and peer rows instead of re-running them (TWIST2's 1 ms physics makes it the slow
 part): it must have been evaluated on the same motions, with the same evaluation settings and the
 same env and transforms config (another checkpoint of the same run), or the release stops and
@@ -33,7 +40,7 @@ import sys
 from datetime import date
 from pathlib import Path
 
-from rgmt.evaluation.falls import SEGMENT_KINDS
+from rgmt.evaluation.model_card import BASELINE, markdown_tables, model_card, parse_card_notes, write_card
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling recipes (export_onnx, evaluate)
 
@@ -50,7 +57,9 @@ def slim_checkpoint(source: Path, out: Path) -> dict:
     ckpt = load_checkpoint(source)
     missing = [k for k in ("config", "actor", "iteration") if k not in ckpt]
     if missing:
-        raise ValueError(f"{source}: not an rgmt training checkpoint (no {', '.join(missing)})")
+        from rgmt.errors import CheckpointError
+
+        raise CheckpointError(source, f"not an rgmt training checkpoint (no {', '.join(missing)})")
     samples, hours = training_cost(ckpt)
     provenance = {"source_checkpoint": str(source), "source_sha256": file_sha256(source), "iteration": int(ckpt["iteration"]),
                   "started_from": ckpt.get("pretraining"),  # run.init_from: the run it was fine-tuned from (cost included)
@@ -61,41 +70,6 @@ def slim_checkpoint(source: Path, out: Path) -> dict:
     payload = {k: ckpt[k] for k in RELEASE_KEYS if k in ckpt} | {"release": provenance}
     save_checkpoint(out, payload)
     return provenance
-
-
-def markdown_tables(metrics: dict) -> str:
-    """One table per subset: every policy's success, survival and errors (the evaluator's metrics)."""
-    policies = metrics["policies"]
-    first = next(iter(policies.values()))
-    subsets = [*first["subsets"]] if first.get("subsets") else []
-    lines = []
-    for s in [*subsets, "all"]:
-        lines += [f"**{s}**", "", "| policy | success | survival | E_MPJPE (mm) | E_MPKPE (mm) | E_yaw (deg) |", "|---|---|---|---|---|---|"]
-        for name, r in policies.items():
-            m = r["aggregate"] if s == "all" else r["subsets"].get(s)
-            if m is None:
-                continue
-            lines.append(f"| {name} | {100 * m['success']:.1f} % | {100 * m['survival']:.1f} % | {m['mpjpe_mm']:.1f} | "
-                         f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
-        lines += ["", *kind_table(policies, s)]
-    return "\n".join(lines)
-
-
-def kind_table(policies: dict, subset: str) -> list[str]:
-    """Success per segment kind (``recipes/evaluate.py``'s ``meta.segment_kinds``) in ``subset``; a
-    row reused from an earlier evaluation without them shows dashes."""
-    rows = {name: r["meta"].get("segment_kinds", {}).get(subset, {}) for name, r in policies.items()}
-    kinds = [k for k in SEGMENT_KINDS if any(k in row for row in rows.values())]
-    if not kinds:
-        return []
-    counts = {k: next(row[k]["segments"] for row in rows.values() if k in row) for k in kinds}
-    lines = ["| policy | " + " | ".join(f"{k} ({counts[k]} segments)" for k in kinds) + " |", "|---|" + "---|" * len(kinds)]
-    for name, row in rows.items():
-        lines.append(f"| {name} | " + " | ".join(f"{100 * row[k]['success']:.1f} %" if k in row else "-" for k in kinds) + " |")
-    return [*lines, ""]
-
-
-BASELINE = "zero-residual"
 
 
 def _env_transforms(policy: Path) -> dict:
@@ -138,6 +112,24 @@ def merge_baselines(evaluation: Path, baselines: Path, policy: Path, peers: list
     (evaluation / "table.txt").write_text("\n\n".join(texts + [table_a(results)]) + "\n")
 
 
+def release_card(out: Path, provenance: dict, notes: dict, args) -> Path:
+    """Write the model card from what the folder holds (``rgmt.evaluation.model_card``) and return
+    its path: ``MODEL_CARD.md``, or ``MODEL_CARD.generated.md`` beside a card already there."""
+    from rgmt.training.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(out / "policy.pt")
+    found = out / "evaluation" / "metrics.json"
+    metrics = json.loads(found.read_text()) if found.is_file() else None
+    text = model_card(out.name, provenance, metrics, path=str(out), config=ckpt["config"],
+                      parameter_counts=ckpt.get("parameter_counts"), motions=args.motions, peers=args.peer, notes=notes,
+                      stale_evaluation=bool(args.skip_evaluation and metrics))
+    written = write_card(out, text, overwrite=args.overwrite_card)
+    if written.name != "MODEL_CARD.md":
+        print(f"{out / 'MODEL_CARD.md'} is already there and stays as it is (it may be hand-edited); wrote the "
+              f"generated card to {written} (--overwrite-card replaces the card instead)")
+    return written
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="training checkpoint to release")
@@ -148,7 +140,12 @@ def main(argv=None) -> int:
     p.add_argument("--skip-evaluation", action="store_true")
     p.add_argument("--baselines", default=None, metavar="METRICS_JSON",
                    help="reuse the zero-residual and --peer rows of an earlier release's evaluation/metrics.json")
+    p.add_argument("--card-notes", default=None, metavar="NOTES_MD",
+                   help="hand-written card sections (## Summary, ## Limits, ## Data, ...) merged into MODEL_CARD.md")
+    p.add_argument("--overwrite-card", action="store_true",
+                   help="replace a MODEL_CARD.md already in --out (default: write MODEL_CARD.generated.md beside it)")
     args = p.parse_args(argv)
+    notes = parse_card_notes(Path(args.card_notes).read_text()) if args.card_notes else {}  # read before the slow part
 
     import evaluate
     import export_onnx
@@ -179,10 +176,13 @@ def main(argv=None) -> int:
         metrics = json.loads((out / "evaluation" / "metrics.json").read_text())
         (out / "evaluation.md").write_text(markdown_tables(metrics))
     (out / "release.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    release_card(out, provenance, notes, args)
     sizes = {f.name: f.stat().st_size for f in out.iterdir() if f.is_file()}
     print(f"released {out}: " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sorted(sizes.items())))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from rgmt.errors import run_main
+
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -109,3 +109,152 @@ def test_release_reuses_the_baselines_of_an_earlier_release(smoke_release, smoke
     # evaluated otherwise (two seeds instead of one): refused, naming what differs
     with pytest.raises(SystemExit, match="another evaluation"):
         recipe.main(argv + ["--seeds", "2"])
+
+
+# The model card (rgmt.evaluation.model_card): pure functions on a small metrics dict, no evaluation run.
+
+def _row(success: float, mpjpe: float, clips: list[tuple[str, str, int]], kinds: dict | None = None) -> dict:
+    """One policy's metrics.json entry: per-subset success and E_MPJPE, and segment kinds where given."""
+    def agg(s, e):
+        return {"clips": 1, "success": s, "survival": min(1.0, s + 0.1), "mpjpe_mm": e, "mpkpe_mm": 700.0, "heading_deg": 12.0}
+
+    subsets = sorted({s for _, s, _ in clips})
+    meta = {"segment_s": 10.0, "seeds": [0, 1], "fps": 50.0, "segments": sum(n for *_, n in clips)}
+    if kinds:
+        meta["segment_kinds"] = kinds
+    return {"meta": meta, "aggregate": agg(success, mpjpe),
+            "subsets": {s: agg(success if s == "validation" else min(1.0, success + 0.2), mpjpe) for s in subsets},
+            "per_clip": [{"clip": c, "subset": s, "source": f"/data/{c}.csv", "segments": n} for c, s, n in clips]}
+
+
+CLIPS = [("walk1_subject1", "train", 20), ("walk2_subject3", "validation", 14)]
+KINDS = {"train": {"upright": {"segments": 18, "success": 0.95}, "crouching": {"segments": 2, "success": 0.5}},
+         "validation": {"upright": {"segments": 7, "success": 0.9}, "crouching": {"segments": 7, "success": 0.25}}}
+METRICS = {"info": {"motions": ["splits.json:train", "splits.json:validation"], "evaluation": {"seeds": [0, 1]}},
+           "policies": {"mine": _row(0.637, 51.234, CLIPS, KINDS), "zero-residual": _row(0.0, 98.76, CLIPS),
+                        "twist2": _row(0.492, 55.81, CLIPS)}}
+PROVENANCE = {"source_checkpoint": "/runs/w/avg.pt", "source_sha256": "ab" * 32, "iteration": 1900, "samples": 46_927_872,
+              "train_hours": 8.184, "released": "2026-12-18", "torch": "2.13.0", "started_from": None}
+CONFIG = {"run": {"motions": ["splits.json:train"], "num_envs": 256}, "arch": {}, "model": {}, "ppo": {},
+          "env": {"decimation": 4, "domain_randomization": {"enabled": False}, "fall_recovery": {"enabled": True},
+                  "termination": {"fall_height_threshold": 0.2}},
+          "transforms": {"history_length": 10, "window_half_length": 10, "ref_root_orientation": True,
+                         "observation_noise": {"level": 1.0}, "command_noise": {"level": 0.0}}}
+ORDER = ["# walker", "**Measured**", "## Results", "## Use it", "## Limits", "## Training", "## Data and split",
+         "## Evaluation protocol", "## Provenance"]
+
+
+def _card(metrics=METRICS, **kw) -> str:
+    from rgmt.evaluation.model_card import model_card
+
+    return model_card("walker", PROVENANCE, metrics, path="pretrained/walker", config=CONFIG, peers=["twist2"], **kw)
+
+
+def _section(card: str, heading: str) -> str:
+    start = card.index(heading)
+    nxt = card.find("\n## ", start + len(heading))
+    return card[start:] if nxt < 0 else card[start:nxt]
+
+
+def test_card_reads_summary_results_usage_limits_then_training():
+    card = _card()
+    at = [card.index(h) for h in ORDER]
+    assert at == sorted(at), dict(zip(ORDER, at))
+    summary = card[:card.index("## Results")]
+    # the summary names the held-out subset (never trained on) and the numbers a user decides on
+    assert "`validation`, which it never trained on" in summary and "63.7 %" in summary and "twist2's 49.2 %" in summary
+    assert "the zero-residual policy's 0.0 %" in summary and "51.2 mm against 55.8 / 98.8 mm" in summary
+    assert "python recipes/play.py --checkpoint pretrained/walker/policy.pt" in _section(card, "## Use it")
+    assert "ab" * 32 in _section(card, "## Provenance") and "46.9 M" in _section(card, "## Training")
+
+
+def test_card_results_come_from_the_metrics_passed_in():
+    import copy
+
+    results = _section(_card(), "## Results")
+    assert "| mine | 63.7 % | 73.7 % | 51.2 | 700 | 12.0 |" in results  # the validation row
+    assert "| twist2 | 49.2 % |" in results and "| zero-residual | 0.0 % |" in results
+    assert "| mine | 90.0 % | 25.0 % |" in results  # the segment kinds of the validation subset
+    other = copy.deepcopy(METRICS)
+    other["policies"]["mine"]["subsets"]["validation"]["success"] = 0.712
+    assert "| mine | 71.2 % |" in _section(_card(other), "## Results") and "71.2 %" not in results
+
+
+def test_card_limits_name_the_low_success_segment_kinds():
+    limits = _section(_card(), "## Limits")
+    assert "**Crouching segments fail** on `validation`: 25.0 % of 7 segments completed." in limits  # 25 % < 50 %
+    assert "Upright segments" not in limits  # 90-95 %: not a limit
+    assert "**Crouching segments fail** on `train`" not in limits  # 50 % is not below the default 50 %
+    assert "**Crouching segments fail** on `train`" in _section(_card(low_success=0.6), "## Limits")
+    assert "without domain randomisation" in limits and "without command noise" in limits
+
+
+def test_card_notes_are_merged_into_their_sections():
+    from rgmt.evaluation.model_card import parse_card_notes
+
+    notes = parse_card_notes("# notes for the walker card\n\n## Summary\nA walking tracker, validated on a stranger.\n\n"
+                             "## Limits\n- It only walks.\n\n## Data and split\nLAFAN1, CC BY-NC-ND 4.0.\n\n"
+                             "## Citation\nThe paper.\n")
+    assert set(notes) == {"summary", "limits", "data", "Citation"}
+    card = _card(notes=notes)
+    assert card.index("A walking tracker, validated on a stranger.") < card.index("**Measured**") < card.index("## Results")
+    assert "trained with rgmt: it follows" not in card  # the note replaced the generated description
+    assert "- It only walks." in _section(card, "## Limits") and "without command noise" in _section(card, "## Limits")
+    assert "LAFAN1, CC BY-NC-ND 4.0." in _section(card, "## Data and split")
+    assert card.index("## Citation") > card.index("## Provenance") and card.rstrip().endswith("The paper.")
+    with pytest.raises(ValueError, match="'limits' appears twice"):
+        parse_card_notes("## Limits\na\n## limits\nb\n")
+
+
+def test_held_out_subsets_are_those_never_trained_on():
+    from rgmt.evaluation.model_card import held_out_subsets
+
+    assert held_out_subsets(METRICS, ["splits.json:train"]) == ["validation"]
+    assert held_out_subsets(METRICS, ["/data/walk2_subject3.csv"]) == ["train"]  # trained on the file itself
+    assert held_out_subsets(METRICS, ["other.json:validation"]) == ["train", "validation"]  # another split's set
+    assert held_out_subsets(METRICS, []) == ["validation"]  # unknown training motions: by name
+
+
+def test_card_without_an_evaluation_is_complete_and_says_so():
+    card = _card(metrics=None)
+    assert all(h in card for h in ORDER if h != "**Measured**")
+    assert "**Not evaluated**" in card and "Not evaluated." in _section(card, "## Results")
+    assert "| mine |" not in card
+
+
+def test_an_existing_card_is_not_overwritten_without_the_flag(tmp_path):
+    from rgmt.evaluation.model_card import write_card
+
+    assert write_card(tmp_path, "first\n").name == "MODEL_CARD.md"
+    (tmp_path / "MODEL_CARD.md").write_text("edited by hand\n")
+    written = write_card(tmp_path, "generated\n")
+    assert written == tmp_path / "MODEL_CARD.generated.md" and written.read_text() == "generated\n"
+    assert (tmp_path / "MODEL_CARD.md").read_text() == "edited by hand\n"
+    assert write_card(tmp_path, "replaced\n", overwrite=True) == tmp_path / "MODEL_CARD.md"
+    assert (tmp_path / "MODEL_CARD.md").read_text() == "replaced\n"
+
+
+def test_release_writes_its_card(smoke_release):
+    out, _ = smoke_release
+    card = (out / "MODEL_CARD.md").read_text()
+    at = [card.index(h) for h in ["## Results", "## Use it", "## Limits", "## Training", "## Provenance"]]
+    assert at == sorted(at) and f"--checkpoint {out}/policy.pt" in card and "| zero-residual |" in card
+
+
+def test_a_re_release_keeps_a_card_that_is_there(smoke_release, smoke_checkpoint_orientation, tmp_path):
+    import shutil
+
+    first, clip = smoke_release
+    out = tmp_path / "again"
+    shutil.copytree(first, out)
+    (out / "MODEL_CARD.md").write_text("edited by hand\n")
+    notes = tmp_path / "notes.md"
+    notes.write_text("## Limits\n- Stands only.\n")
+    recipe = load_script(RECIPES / "release.py", "recipe_release")
+    argv = ["--checkpoint", str(smoke_checkpoint_orientation), "--out", str(out), "--skip-evaluation", "--card-notes", str(notes)]
+    assert recipe.main(argv) == 0
+    assert (out / "MODEL_CARD.md").read_text() == "edited by hand\n"
+    generated = (out / "MODEL_CARD.generated.md").read_text()  # from the evaluation already there, said so
+    assert "did not re-run it" in generated and "| zero-residual |" in generated and "- Stands only." in generated
+    assert recipe.main(argv + ["--overwrite-card"]) == 0
+    assert (out / "MODEL_CARD.md").read_text() == generated
