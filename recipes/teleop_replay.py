@@ -16,6 +16,7 @@ import sys
 
 from rgmt.deploy.reference import load_reference
 from rgmt.deploy.teleop import DEFAULT_PORT, replay
+from rgmt.errors import run_main
 
 
 def main(argv=None) -> int:
@@ -48,4 +49,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback
