@@ -62,6 +62,7 @@ nav:
       - Train a general tracker on a corpus: guides/corpus.md
       - Train on a GPU, GPUs and machines: guides/scaling.md
       - Evaluate and compare: guides/evaluate.md
+      - Watch a policy (viewer, browser, video): guides/watch.md
       - The noise sweep: guides/noise-sweep.md
       - Export to ONNX, run without torch: guides/export.md
       - Stream a reference in real time: guides/streaming.md
@@ -88,5 +89,6 @@ nav:
       - rgmt.evaluation: api/evaluation.md
       - rgmt.deploy: api/deploy.md
       - rgmt.viz: api/viz.md
+      - rgmt.errors: api/errors.md
 exclude_docs: |
   *.py

@@ -4,6 +4,7 @@
     python recipes/play.py --onnx export/policy.onnx --motions clips/
     python recipes/play.py --zero-policy                      # PD tracking of the reference only
     python recipes/play.py --checkpoint CKPT --video play.mp4  # offscreen video instead of the viewer
+    python recipes/play.py --checkpoint CKPT --web             # in the browser: http://127.0.0.1:8080
 
 Keys in the viewer: space pause / resume; right arrow one control step (while paused); enter
 restart the clip; N / P next / previous clip; G ghost on / off. The clip restarts when it ends
@@ -12,26 +13,26 @@ does not terminate; press enter after a fall).
 
 Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY`` on Linux, or the viewer fails to open)
 it says so and records the same rollout offscreen instead (:mod:`rgmt.viz.render`, needs EGL or
-OSMesa), to ``--video`` (default ``play.mp4``; a GIF without imageio).
+OSMesa), to ``--video`` (default ``play.mp4``; a GIF without imageio), 1280x720 by default.
+On a headless machine ``--web`` serves the live rollout to a browser instead (:mod:`rgmt.viz.web`:
+play / pause / step, speed, clip and segment, the tracking error); it binds to 127.0.0.1 unless
+``--host`` says otherwise (reach it with ``ssh -L 8080:127.0.0.1:8080 HOST``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import queue
 import sys
 import time
 from pathlib import Path
 
 import mujoco
 import numpy as np
-import torch
 from tensordict.nn import InteractionType, set_interaction_type
 
-# GLFW key codes, as the viewer's key_callback receives them
-KEY_ACTIONS = {32: "pause", 262: "step", 257: "restart", 78: "next_clip", 80: "prev_clip", 71: "ghost"}
-KEY_HELP = "space pause/resume | right arrow one step (paused) | enter restart | N / P next / previous clip | G ghost"
+from rgmt.viz.playback import KEY_ACTIONS, KEY_HELP, PlayController  # noqa: F401 - KEY_ACTIONS for callers
+
 GHOST_RGBA = np.array([0.25, 0.6, 1.0, 0.35], dtype=np.float32)
 
 
@@ -42,101 +43,16 @@ def display_available() -> tuple[bool, str]:
     return True, ""
 
 
-class PlayController:
-    """What the keys do, apart from any viewer: pause, single steps, restart, clip switch, ghost.
-
-    ``key_callback`` runs on the viewer's thread and only queues the key; :meth:`tick` (main
-    thread) applies the queued keys and advances the env one control step unless paused.
-    """
-
-    def __init__(self, env, policy, clip: int = 0, ghost: bool = True):
-        self.env, self.policy = env, policy
-        self.base = getattr(env, "base_env", env)
-        if self.base.num_envs != 1:
-            raise ValueError(f"play runs one robot; the env has {self.base.num_envs}")
-        self.library = self.base.motion_library
-        if not 0 <= clip < self.library.num_clips:
-            raise IndexError(f"clip {clip} out of range [0, {self.library.num_clips})")
-        self.clip, self.ghost, self.paused = int(clip), bool(ghost), False
-        self.steps = self.restarts = 0
-        self._keys: queue.SimpleQueue = queue.SimpleQueue()
-        self.td = None
-        self.restart()
-
-    # ------------------------------------------------------------------ input
-    def key_callback(self, keycode: int) -> None:
-        action = KEY_ACTIONS.get(int(keycode))
-        if action is not None:
-            self._keys.put(action)
-
-    def restart(self) -> None:
-        """Back to frame 0 of the current clip."""
-        self.td = self.env.reset(reset_clip=self.clip, reset_frame=0)
-        self.restarts += 1
-
-    def _apply(self, action: str) -> None:
-        if action == "pause":
-            self.paused = not self.paused
-        elif action == "restart":
-            self.restart()
-        elif action in ("next_clip", "prev_clip"):
-            self.clip = (self.clip + (1 if action == "next_clip" else -1)) % self.library.num_clips
-            self.restart()
-        elif action == "ghost":
-            self.ghost = not self.ghost
-
-    # ------------------------------------------------------------------ stepping
-    def step(self) -> None:
-        """One control step of the policy; at the end of the clip (done) the clip restarts."""
-        from torchrl.envs.utils import step_mdp
-
-        with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
-            out = self.env.step(self.policy(self.td))
-        self.steps += 1
-        if bool(out.get(("next", "done")).any()):
-            self.restart()
-        else:
-            self.td = step_mdp(out)
-
-    def tick(self) -> bool:
-        """Apply the queued keys, then step unless paused (a queued single step steps anyway).
-        Returns whether anything changed (then the viewer needs a sync)."""
-        changed, step_once = False, False
-        while True:
-            try:
-                action = self._keys.get_nowait()
-            except queue.Empty:
-                break
-            if action == "step":
-                step_once = step_once or self.paused
-            else:
-                self._apply(action)
-                changed = True
-        if self.paused and not step_once:
-            return changed
-        self.step()
-        return True
-
-    # ------------------------------------------------------------------ state
-    @property
-    def clip_name(self) -> str:
-        return self.library.clip_names[self.clip]
-
-    @property
-    def frame(self) -> int:
-        return int(self.base.frame[0])
-
-    def status(self) -> str:
-        n = int(self.library.clip_length[self.clip])
-        return f"{self.clip_name}  frame {self.frame}/{n - 1}" + ("  [paused]" if self.paused else "")
-
-
 class ViewerScene:
-    """The viewer's ``MjData`` (copied from the env's world 0) and the reference ghost in ``user_scn``."""
+    """The viewer's model and ``MjData``: the G1 with its meshes (:mod:`rgmt.robot.visual`), posed
+    from the env's world 0, and the reference ghost in ``user_scn``."""
 
-    def __init__(self, controller: PlayController):
+    def __init__(self, controller: PlayController, meshes: bool = True):
+        from rgmt.robot.visual import visual_model
+
         self.controller = controller
-        self.model = controller.base.sim.world_model(0)
+        world = controller.base.sim.world_model(0)
+        self.model = visual_model() if meshes else world
         self.data = mujoco.MjData(self.model)
         self._ghost_data = mujoco.MjData(self.model)
         self._option, self._perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
@@ -217,7 +133,8 @@ def clip_index(library, clip: str | None) -> int:
     raise SystemExit(f"error: no clip {clip!r} in the motions (have {', '.join(names)})")
 
 
-def record_offscreen(env, policy, clip: int, path: str, steps: int | None, ghost: bool, width: int, height: int) -> Path | None:
+def record_offscreen(env, policy, clip: int, path: str, steps: int | None, ghost: bool, width: int, height: int,
+                     stride: int = 1) -> Path | None:
     """The offscreen video path (rgmt.viz.render); None (and a message) without a GL backend."""
     from rgmt.viz.render import gl_available, gl_unavailable_reason, record_rollout, write_video
 
@@ -232,9 +149,27 @@ def record_offscreen(env, policy, clip: int, path: str, steps: int | None, ghost
         with set_interaction_type(InteractionType.DETERMINISTIC):
             return policy(td)
 
+    t0 = time.perf_counter()
     frames = record_rollout(env, act, steps=n, start={"reset_clip": clip, "reset_frame": 0}, ghost=ghost,
                             width=width, height=height)
-    return write_video(frames, path, fps=1.0 / base.step_dt)
+    per_frame = (time.perf_counter() - t0) / len(frames)
+    print(f"rendered {len(frames)} frames at {width}x{height}, {per_frame:.3f} s a frame (rollout included)")
+    return write_video(frames[:: max(1, int(stride))], path, fps=1.0 / base.step_dt / max(1, int(stride)))
+
+
+def serve_web(env, pol, clip: int, ghost: bool, host: str, port: int, max_ticks: int | None = None) -> int:
+    """The browser viewer (rgmt.viz.web) until Ctrl-C."""
+    from rgmt.viz.web import WebViewer
+
+    controller = PlayController(env, pol.policy, clip=clip, ghost=ghost)
+    viewer = WebViewer(controller, host=host, port=port)
+    print(f"serving {pol.name} on {controller.clip_name} at {viewer.url} (Ctrl-C stops)"
+          + ("" if host in ("127.0.0.1", "localhost") else "; the page has no authentication"), flush=True)
+    try:
+        viewer.run(max_ticks=max_ticks)
+    finally:
+        viewer.close()
+    return 0
 
 
 def main(argv=None) -> int:
@@ -248,10 +183,21 @@ def main(argv=None) -> int:
     p.add_argument("--video", default=None, metavar="OUT", help="record offscreen to OUT (.mp4/.gif) instead of opening the viewer")
     p.add_argument("--steps", type=int, default=None, help="video length in control steps (default: the clip's length)")
     p.add_argument("--no-ghost", action="store_true", help="start with the reference ghost hidden")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=1280, help="video width (default: 1280)")
+    p.add_argument("--height", type=int, default=720, help="video height (default: 720)")
+    p.add_argument("--stride", type=int, default=1, help="keep every N-th frame in the video (a smaller GIF; default: 1)")
+    p.add_argument("--web", action="store_true", help="serve the rollout to a browser (viser) instead of a window")
+    p.add_argument("--host", default="127.0.0.1", help="--web: address to bind (default: 127.0.0.1, this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="--web: port (default: 8080)")
+    p.add_argument("--max-ticks", type=int, default=None, help=argparse.SUPPRESS)  # tests: stop the web viewer
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    if args.width < 16 or args.height < 16:
+        p.error(f"--width and --height must be at least 16 pixels, got {args.width}x{args.height}")
+    if args.stride < 1:
+        p.error(f"--stride must be at least 1, got {args.stride}")
+    if not 0 < args.port < 65536:
+        p.error(f"--port must be in 1-65535, got {args.port}")
 
     from rgmt.envs.tracking_env import make_library
 
@@ -260,6 +206,8 @@ def main(argv=None) -> int:
     pol = load_policy(args, library)
     env = make_play_env(library, pol, seed=args.seed)
     try:
+        if args.web:
+            return serve_web(env, pol, clip, not args.no_ghost, args.host, args.port, args.max_ticks)
         video = args.video
         if video is None:
             ok, why = display_available()
@@ -278,7 +226,8 @@ def main(argv=None) -> int:
             video = "play.mp4"
             print(f"{why}. The interactive viewer needs a display; recording the rollout offscreen to {video} instead "
                   "(choose the file with --video OUT; python -m rgmt.viz.render has more options).")
-        out = record_offscreen(env, pol.policy, clip, video, args.steps, not args.no_ghost, args.width, args.height)
+        out = record_offscreen(env, pol.policy, clip, video, args.steps, not args.no_ghost, args.width, args.height,
+                               args.stride)
         if out is None:
             return 2
         print(f"wrote {out} ({pol.name} on {library.clip_names[clip]})")
@@ -288,4 +237,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from rgmt.errors import run_main
+
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

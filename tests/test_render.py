@@ -96,9 +96,15 @@ def test_cli_writes_a_video(gl, library, tmp_path, capsys):
     assert "--zero-policy" in text and "--motions" in text and "MUJOCO_GL" in text
 
 
-def test_write_gif(tmp_path):
+@pytest.mark.parametrize("writer", ["ffmpeg", "pillow"])
+def test_write_gif(tmp_path, monkeypatch, writer):
     from PIL import Image
 
+    if writer == "ffmpeg" and not importlib.util.find_spec("imageio_ffmpeg"):
+        pytest.skip("imageio-ffmpeg is not installed")
+    if writer == "pillow":
+        real_have = viz._have
+        monkeypatch.setattr(viz, "_have", lambda m: False if m == "imageio_ffmpeg" else real_have(m))
     frames = synthetic_frames()
     path = write_video(frames, tmp_path / "sub" / "clip.gif", fps=25)
     with Image.open(path) as im:

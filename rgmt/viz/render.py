@@ -4,8 +4,10 @@
   honours ``MUJOCO_GL``; when that is unset it tries EGL, then OSMesa). It never raises.
 * :class:`RolloutRenderer` draws one world of a :class:`~rgmt.envs.G1TrackingEnv` (or of a
   ``TransformedEnv`` / :class:`~rgmt.envs.gym_env.G1TrackingGymEnv` around one): the simulated
-  robot, the reference pose at the env's current motion frame as a semi-transparent ghost, and
-  optionally a sphere marker on every reference keypoint.
+  robot with Unitree's meshes (:mod:`rgmt.robot.visual`; the physics keeps its primitives), the
+  reference pose at the env's current motion frame as a semi-transparent ghost of the same
+  meshes, and optionally a sphere marker on every reference keypoint. 1280x720 by default: on
+  2 CPU cores with Mesa's software EGL a frame takes about 0.1 s.
 * :func:`write_video` writes frames as MP4 (``imageio`` + ``imageio-ffmpeg``: ``pip install
   rgmt[viz]``) or GIF (Pillow); :func:`record_rollout` runs a policy and does both.
 
@@ -191,9 +193,11 @@ class RolloutRenderer:
 
     Args:
         env: a :class:`~rgmt.envs.G1TrackingEnv`, or a ``TransformedEnv`` / gym env around one.
-        width: frame width in pixels (at most the model's offscreen buffer,
-            ``<visual><global offwidth offheight>``; the bundled G1 scene allows 640x480 by default).
-        height: frame height in pixels (the same bound).
+        width: frame width in pixels (the offscreen buffer grows to fit).
+        height: frame height in pixels.
+        meshes: draw the G1 with its meshes (:func:`rgmt.robot.visual.visual_model`, posed from the
+            world's state); False draws the simulated model itself (primitives, or whatever a
+            custom model has).
         camera: ``"tracking"`` (the model's camera of that name if it has one, else the free follow
             camera), ``"follow"`` / ``None`` (a free camera aimed at the pelvis, see ``distance``,
             ``azimuth``, ``elevation``), another camera name, or a camera id.
@@ -206,8 +210,8 @@ class RolloutRenderer:
     def __init__(
         self,
         env,
-        width: int = 640,
-        height: int = 480,
+        width: int = 1280,
+        height: int = 720,
         camera: str | int | None = "tracking",
         env_index: int = 0,
         ghost: bool = True,
@@ -218,13 +222,26 @@ class RolloutRenderer:
         distance: float = 3.0,
         azimuth: float = 135.0,
         elevation: float = -15.0,
+        meshes: bool = True,
     ):
         _require_gl()
         self.env = _tracking_env(env)
         self.env_index = int(env_index)
         if not 0 <= self.env_index < self.env.num_envs:
             raise IndexError(f"env_index {env_index} out of range for {self.env.num_envs} envs")
-        self.model: mujoco.MjModel = self.env.sim.world_model(self.env_index)
+        world = self.env.sim.world_model(self.env_index)
+        self._pose = None
+        if meshes:
+            from rgmt.robot.visual import VisualPose, visual_model
+
+            self.model = visual_model()
+            if self.model.nq != world.nq or self.model.nbody != world.nbody:
+                raise ValueError(
+                    f"the env's model (nq={world.nq}, {world.nbody} bodies) is not rgmt's G1 scene, so the G1's "
+                    "meshes cannot be posed from it: pass meshes=False to draw the model itself")
+            self._pose = VisualPose(self.model)
+        else:
+            self.model = world
         self.width, self.height = int(width), int(height)
         self.ghost, self.markers = bool(ghost), bool(markers)
         self.ghost_rgba = np.asarray(ghost_rgba, dtype=np.float32)
@@ -297,6 +314,8 @@ class RolloutRenderer:
     def render(self, ghost: bool | None = None, markers: bool | None = None) -> np.ndarray:
         """The current frame of world ``env_index``: ``uint8 [height, width, 3]``."""
         data = self.env.sim.world_data(self.env_index)
+        if self._pose is not None:
+            data = self._pose.pose(data.qpos)
         cam = self._camera
         if isinstance(cam, mujoco.MjvCamera):
             cam.lookat[:] = data.qpos[:3]
@@ -364,7 +383,25 @@ def _write_mp4(frames: list[np.ndarray], path: Path, fps: float) -> None:
             wr.append_data(np.pad(f, ((0, ph), (0, pw), (0, 0)), mode="edge") if ph or pw else f)
 
 
+def _write_gif_ffmpeg(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """One palette for the clip and only the changed rectangle of each frame (ffmpeg's palettegen /
+    paletteuse): 100 rendered frames at 640x360 took 3.9 MB, against Pillow's 6.7 MB."""
+    import imageio_ffmpeg
+
+    h, w = frames[0].shape[:2]
+    graph = ("split[a][b];[a]palettegen=max_colors=128[p];"
+             "[b][p]paletteuse=dither=bayer:bayer_scale=5:diff_mode=rectangle")
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+           "-s", f"{w}x{h}", "-r", f"{fps:.6g}", "-i", "-", "-filter_complex", graph, "-loop", "0", str(path)]
+    res = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames), capture_output=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"ffmpeg could not write {path}: {res.stderr.decode(errors='replace').strip()}")
+
+
 def _write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    if _have("imageio_ffmpeg") and fps <= 50:
+        _write_gif_ffmpeg(frames, path, fps)
+        return
     from PIL import Image
 
     # GIF delays are whole centiseconds and players slow anything under 2 cs down: drop frames above 50 fps.
@@ -380,7 +417,8 @@ def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 50.
 
     ``.mp4`` (and other video suffixes) need ``imageio`` + ``imageio-ffmpeg`` (``pip install
     rgmt[viz]``); without them the video is written as a GIF next to it (same name, ``.gif``) with a
-    warning. ``.gif`` needs Pillow. Anything else raises.
+    warning. ``.gif`` uses ffmpeg's palette filters where imageio-ffmpeg is installed (and ``fps``
+    is at most 50), else Pillow. Anything else raises.
     """
     path = Path(path)
     frames = _as_frames(frames)
@@ -403,7 +441,7 @@ def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 50.
             "(pip install 'rgmt[viz]' for MP4)", stacklevel=2,
         )
         path = gif
-    if not _have("PIL"):
+    if not _have("PIL") and not _have("imageio_ffmpeg"):
         raise RuntimeError(f"writing {path.name} needs Pillow: pip install pillow (or 'rgmt[viz]' and an .mp4 path)")
     _write_gif(frames, path, fps)
     return path
@@ -484,8 +522,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=0, help="start frame within --clip (default: 0)")
     p.add_argument("--quiet-start", action="store_true", help="no start-state noise and no fall-recovery starts")
     p.add_argument("--seed", type=int, default=0, help="env seed (default: 0)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=1280)
+    p.add_argument("--height", type=int, default=720)
+    p.add_argument("--no-meshes", action="store_true", help="draw the simulated model's primitives instead of the G1's meshes")
     p.add_argument("--camera", default="tracking",
                    help="'tracking' (the model's tracking camera), 'follow' (free camera on the pelvis) or a camera name")
     p.add_argument("--markers", action="store_true", help="also draw the reference keypoints as spheres")
@@ -528,6 +567,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     frames = record_rollout(
         env, policy, steps=args.steps, start=start, width=args.width, height=args.height,
         camera=None if args.camera == "follow" else args.camera, ghost=not args.no_ghost, markers=args.markers,
+        meshes=not args.no_meshes,
     )
     out = write_video(frames, args.out, fps=args.fps or 1.0 / env.step_dt)
     env.close()
@@ -536,4 +576,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from rgmt.errors import run_main
+
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback
