@@ -65,6 +65,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-segments-per-clip", type=int, default=None, help="evaluate only the first N segments of each clip")
     p.add_argument("--obs-noise", type=float, default=None, help="observation noise level (default: the policy's training level)")
     p.add_argument("--cmd-noise", type=float, default=None, help="command noise level, Table I scale (default: the training config's)")
+    p.add_argument("--noisy-pd-anchor", action="store_true",
+                   help="command noise also moves the PD anchor q_ref, as on a robot fed by a noisy source (rgmt policies)")
     p.add_argument("--max-envs", type=int, default=256, help="segments rolled out at once")
     p.add_argument("--device", default="cpu")
     p.add_argument("--sim", default=None, choices=sorted(SIM_BACKENDS),
@@ -96,7 +98,8 @@ def main(argv=None) -> int:
         policies = [dataclasses.replace(pol, env_config=dataclasses.replace(pol.env_config, sim=args.sim)) for pol in policies]
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(args.first_seed, args.first_seed + max(1, args.seeds))), observation_noise_level=args.obs_noise,
                            command_noise_level=args.cmd_noise, max_envs=args.max_envs,
-                           max_segments_per_clip=args.max_segments_per_clip, progress=not args.quiet)
+                           max_segments_per_clip=args.max_segments_per_clip, noisy_pd_anchor=args.noisy_pd_anchor,
+                           progress=not args.quiet)
     out = Path(args.out)
     results, texts = {}, []
     for pol in policies:

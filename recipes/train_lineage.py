@@ -72,21 +72,14 @@ def start_of(root: Path, stage: Stage) -> Path:
 
 def stage_argv(root: Path, index: int, motions: list[str], extra: list[str]) -> list[str]:
     """The ``train_full`` flags that start stage ``index``, or resume it where it stopped."""
-    from rgmt.training.config import RESUMABLE_FIELDS
+    from rgmt.training.config import resumable_flags
 
     stage = STAGES[index]
     last = root / stage.name / "checkpoints" / "last.pt"
     if last.is_file():
-        keep, i = [], 0
-        while i < len(extra):  # a flag and its values, kept when a resume accepts it
-            j = i + 1
-            while j < len(extra) and not extra[j].startswith("--"):
-                j += 1
-            if extra[i].removeprefix("--") in RESUMABLE_FIELDS:
-                keep += extra[i:j]
-            i = j
         # the stage's own length and end, whatever the run was started with (the same values: no change)
-        return ["--resume", str(last), "--run.iterations", str(stage.iterations), "--run.stop_at", str(stage.stop_at), *keep]
+        return ["--resume", str(last), "--run.iterations", str(stage.iterations), "--run.stop_at", str(stage.stop_at),
+                *resumable_flags(extra)]
     argv = ["--preset", PRESET, "--run-dir", str(root / stage.name), "--run.iterations", str(stage.iterations),
             "--run.stop_at", str(stage.stop_at), *stage.flags]
     if motions:

@@ -440,6 +440,20 @@ RESUMABLE_FIELDS = (
 )
 
 
+def resumable_flags(argv: list[str]) -> list[str]:
+    """The flags of ``argv`` (each with its values) that a resume accepts (:data:`RESUMABLE_FIELDS`):
+    what a driver of several runs passes on when one of them resumes rather than starts."""
+    keep, i = [], 0
+    while i < len(argv):
+        j = i + 1
+        while j < len(argv) and not argv[j].startswith("--"):
+            j += 1
+        if argv[i].removeprefix("--") in RESUMABLE_FIELDS:
+            keep += argv[i:j]
+        i = j
+    return keep
+
+
 def resume_overrides(cfg: TrainConfig, overridden: list[str]) -> dict[str, Any]:
     """The flags given with ``--resume`` as ``{path: value}``; a flag that would change what the
     run learns (``--ppo.lr``, ``--env.*``...) is an error rather than silently ignored."""

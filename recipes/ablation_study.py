@@ -1,0 +1,295 @@
+"""The paper's Tables (b) and (c) on your own split: the five recipes trained on the same motions
+and budget, validated, each one's pick scored clean and under command noise, in one table.
+
+    python recipes/ablation_study.py --root ~/runs/ablations --motions recipes/splits/lafan1_walk.json:train \\
+        --validation recipes/splits/lafan1_walk.json:validation --iterations 3000
+    python recipes/ablation_study.py --root ~/runs/ablations ... --dry-run        # what it would run next
+    python recipes/ablation_study.py --root ~/runs/ablations ... -- --run.torch_threads 2 --env.num_threads 2
+
+Run the same command again after a stop, in any session: every step looks at what its folder
+already holds. For each recipe (``--recipes``, default all five), in order:
+
+1. **train** ``ROOT/<recipe>`` with ``--preset`` (default ``corpus_cpu``), ``--motions`` and
+   ``--iterations``, nothing else changed but the ablated part (each recipe's own defaults); a
+   stopped run resumes exactly from its ``last.pt``. One run at a time: the study goes on to the
+   next recipe only when this one has its last checkpoint. Flags after ``--`` go to every run;
+2. **validate** every ``--every``-th checkpoint on ``--validation``
+   (``benchmarks/validation_curve.py``, 2 seeds);
+3. **pick** the best window of ``--window`` consecutive checkpoints on that curve and average them
+   (``recipes/average_checkpoints.py --best-window``, the walking release's rule), at equal samples
+   (the whole curve) and at equal training hours (only the checkpoints reached within the fewest
+   hours any run needed for the whole budget; a slower run with fewer checkpoints by then gets a
+   smaller window, or that one checkpoint; with none, no pick at equal hours);
+4. **score** each pick on fresh seeds (``--score-seeds`` from seed 2): clean, and under command
+   noise at 100 % and 200 % of Table I with the noisy PD anchor (``recipes/evaluate.py``).
+
+When every run is scored, ``ROOT/table.md`` holds the comparison in the paper's layout (success and
+E_MPJPE, mean ± std over the scoring seeds, clean / noise 100 % / noise 200 % / crouching
+segments), with each pick's window, samples and hours. Steps 2-4 need the motions of
+``--validation`` never to have been trained on: they choose and score the picks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from rgmt.errors import FlagValueError, run_main
+
+HERE = Path(__file__).resolve().parent
+RECIPES = ("train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fall_recovery", "train_mlp_baseline")
+# the paper's names for the rows of its Tables (b) and (c)
+ROW_NAMES = {"train_full": "full model", "ablate_selfattn": "self-attention command encoder",
+             "ablate_cnn_histenc": "CNN history encoder", "ablate_no_fall_recovery": "no fall recovery",
+             "train_mlp_baseline": "MLP (no history or command encoder)"}
+SCORES = {"clean": (), "noise100": ("--cmd-noise", "1.0", "--noisy-pd-anchor"),
+          "noise200": ("--cmd-noise", "2.0", "--noisy-pd-anchor")}
+PICKS = ("equal_samples", "equal_hours")
+
+
+@dataclass(frozen=True)
+class Step:
+    """One command of the study, and why it is next."""
+
+    recipe: str
+    kind: str  # train | validate | pick | score
+    argv: tuple[str, ...]  # a python script and its flags
+    note: str = ""
+
+    def line(self) -> str:
+        what = f"copy {self.argv[1]} to {self.argv[2]}" if self.argv[0] == "copy" else f"python {' '.join(self.argv)}"
+        return f"== {self.recipe} {self.kind}{f' ({self.note})' if self.note else ''}: {what}"
+
+
+def last_iteration(run: Path) -> int:
+    """The iteration of the run's ``last.pt`` (0 without one), from its kept checkpoints' names."""
+    kept = sorted(int(p.stem.split("_")[1]) for p in (run / "checkpoints").glob("iter_*.pt")) if (run / "checkpoints").is_dir() else []
+    return kept[-1] if kept and (run / "checkpoints" / "last.pt").is_file() else 0
+
+
+def read_curve(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) if v not in ("", None) else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def curve_complete(curve: list[dict], iterations: int, every: int) -> bool:
+    done = {int(r["iteration"]) for r in curve}
+    return all(i in done for i in range(every, iterations + 1, every))
+
+
+def equal_hours(curves: dict[str, list[dict]]) -> float:
+    """The fewest training hours any run took for the whole budget: the picks at equal hours choose
+    only among checkpoints reached within it."""
+    return min(max(r["train_hours"] for r in c) for c in curves.values())
+
+
+def within_hours(curve: list[dict], hours: float) -> list[dict]:
+    return [r for r in curve if r["train_hours"] <= hours * (1 + 1e-6)]
+
+
+def train_step(root: Path, recipe: str, args, extra: list[str]) -> Step | None:
+    run = root / recipe
+    done = last_iteration(run)
+    if (run / "checkpoints" / f"iter_{args.iterations:06d}.pt").is_file():
+        return None
+    script = str(HERE / f"{recipe}.py")
+    if done:
+        from rgmt.training.config import resumable_flags
+
+        return Step(recipe, "train", (script, "--resume", str(run / "checkpoints" / "last.pt"), *resumable_flags(extra)),
+                    f"resume from last.pt, newest kept checkpoint {done} of {args.iterations}")
+    argv = [script, "--preset", args.preset, "--run-dir", str(run), "--run.iterations", str(args.iterations),
+            "--run.checkpoint_every", str(args.every), "--run.evaluate", "false", "--motions", *args.motions]
+    return Step(recipe, "train", tuple(argv + extra), f"start, {args.iterations} iterations")
+
+
+def plan(root: Path, args, extra: list[str]) -> list[Step]:
+    """Every step still to run, in order, given what ``root`` holds now. Training is sequential: the
+    steps after an unfinished run's training wait for it (the next call plans them)."""
+    steps: list[Step] = []
+    curves: dict[str, list[dict]] = {}
+    for recipe in args.recipes:
+        step = train_step(root, recipe, args, extra)
+        if step is not None:
+            steps.append(step)
+            return steps
+        run = root / recipe
+        curve = read_curve(run / "validation" / "curve.csv")
+        if not curve_complete(curve, args.iterations, args.every):
+            steps.append(Step(recipe, "validate", (
+                str(HERE.parent / "benchmarks" / "validation_curve.py"), "--run", str(run), "--motions", *args.validation,
+                "--every", str(args.every), "--seeds", "2", "--out", str(run / "validation"))))
+            continue
+        curves[recipe] = curve
+    if len(curves) < len(args.recipes):
+        return steps  # picks at equal hours need every curve
+    hours = equal_hours(curves)
+    for recipe in args.recipes:
+        run = root / recipe
+        for pick in PICKS:
+            out = run / f"pick_{pick}.pt"
+            # at equal hours a slower run may have fewer checkpoints than a window: a smaller window, the one, or none
+            window = args.window if pick == "equal_samples" else min(args.window, len(within_hours(curves[recipe], hours)))
+            if window == 0:
+                continue
+            if not out.is_file():
+                note = pick + (f", {window} checkpoints within {hours:.2f} h" if pick == "equal_hours" else "")
+                if window < 2:
+                    first = int(min(r["iteration"] for r in curves[recipe]))
+                    steps.append(Step(recipe, "pick", ("copy", str(run / "checkpoints" / f"iter_{first:06d}.pt"), str(out)), note))
+                else:
+                    argv = [str(HERE / "average_checkpoints.py"), "--best-window", str(window), "--run", str(run), "--out", str(out)]
+                    if pick == "equal_hours":
+                        argv += ["--curve", str(run / "validation" / "curve_equal_hours.csv")]
+                    steps.append(Step(recipe, "pick", tuple(argv), note))
+            for score, flags in SCORES.items():
+                folder = run / "score" / f"{pick}_{score}"
+                if not (folder / "metrics.json").is_file():
+                    steps.append(Step(recipe, "score", (
+                        str(HERE / "evaluate.py"), "--checkpoint", str(out), "--motions", *args.validation,
+                        "--seeds", str(args.score_seeds), "--first-seed", "2", "--quiet", *flags, "--out", str(folder)), f"{pick}, {score}"))
+    return steps
+
+
+def write_equal_hours_curves(root: Path, recipes, hours: float) -> None:
+    for recipe in recipes:
+        src = root / recipe / "validation" / "curve.csv"
+        with src.open() as f:
+            reader = csv.DictReader(f)
+            rows = [r for r in reader if float(r["train_hours"]) <= hours * (1 + 1e-6)]
+            fields = reader.fieldnames
+        with (src.parent / "curve_equal_hours.csv").open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            w.writeheader()
+            w.writerows(rows)
+
+
+# ------------------------------------------------------------------------------------ the table
+def _score(folder: Path) -> dict | None:
+    path = folder / "metrics.json"
+    if not path.is_file():
+        return None
+    (policy,) = json.loads(path.read_text())["policies"].values()
+    agg = policy["aggregate"]
+    kinds = policy["meta"].get("segment_kinds", {}).get("all", {})
+    return {"success": agg["success"], "success_std": agg.get("success_std", 0.0), "mpjpe_mm": agg["mpjpe_mm"],
+            "mpjpe_mm_std": agg.get("mpjpe_mm_std", 0.0), "crouching": kinds.get("crouching", {}).get("success"),
+            "crouching_segments": kinds.get("crouching", {}).get("segments")}
+
+
+def _pick_cost(path: Path) -> dict:
+    from rgmt.training.checkpoint import load_checkpoint, training_cost
+
+    ckpt = load_checkpoint(path)
+    samples, hours = training_cost(ckpt)
+    its = ckpt.get("averaged", {}).get("iterations", [ckpt.get("iteration")])
+    return {"window": f"{its[0]}-{its[-1]}", "samples_m": samples / 1e6, "hours": hours}
+
+
+def _cell(s: dict | None) -> str:
+    if s is None:
+        return "-"
+    return f"{100 * s['success']:.1f} ± {100 * s['success_std']:.1f} % / {s['mpjpe_mm']:.1f} ± {s['mpjpe_mm_std']:.1f} mm"
+
+
+def study_table(rows: dict[str, dict]) -> str:
+    """Markdown, one table per pick: ``rows[recipe] = {pick: {"cost": ..., "clean": score, ...}}``."""
+    out = []
+    for pick in PICKS:
+        title = {"equal_samples": "At equal samples (each run's whole budget)",
+                 "equal_hours": "At equal training hours (checkpoints within the fewest hours any run took)"}[pick]
+        out += [f"**{title}**", "",
+                "| recipe | clean | noise 100 % | noise 200 % | crouching (clean) | window | samples | hours |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for recipe, r in rows.items():
+            p = r.get(pick)
+            if p is None:
+                continue
+            c = p.get("clean")
+            crouch = "-" if not c or c["crouching"] is None else f"{100 * c['crouching']:.1f} % of {c['crouching_segments']}"
+            cost = p["cost"]
+            out.append(f"| {ROW_NAMES.get(recipe, recipe)} (`{recipe}`) | {_cell(c)} | {_cell(p.get('noise100'))} | "
+                       f"{_cell(p.get('noise200'))} | {crouch} | {cost['window']} | {cost['samples_m']:.1f} M | {cost['hours']:.2f} |")
+        out.append("")
+    out.append("Success and E_MPJPE: mean ± std over the scoring seeds; noise at 100 / 200 % of the paper's Table I "
+               "with the noisy PD anchor; crouching: the segments whose reference pelvis goes below 0.6 m.")
+    return "\n".join(out) + "\n"
+
+
+def collect(root: Path, recipes) -> dict[str, dict]:
+    rows = {}
+    for recipe in recipes:
+        run = root / recipe
+        rows[recipe] = {}
+        for pick in PICKS:
+            path = run / f"pick_{pick}.pt"
+            if path.is_file():
+                rows[recipe][pick] = {"cost": _pick_cost(path),
+                                      **{s: _score(run / "score" / f"{pick}_{s}") for s in SCORES}}
+    return rows
+
+
+# ------------------------------------------------------------------------------------ command line
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    argv = argv[: argv.index("--")] if "--" in argv else argv
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", required=True, type=Path, help="the study's folder: one run folder per recipe")
+    p.add_argument("--motions", nargs="+", required=True, metavar="PATH", help="training motions (as train_full takes them)")
+    p.add_argument("--validation", nargs="+", required=True, metavar="PATH", help="motions never trained on: choose and score the picks")
+    p.add_argument("--iterations", type=int, default=3000, help="budget of every run (default: 3000 = 18.4 M samples)")
+    p.add_argument("--preset", default="corpus_cpu")
+    p.add_argument("--recipes", nargs="+", default=list(RECIPES), choices=RECIPES)
+    p.add_argument("--every", type=int, default=100, help="checkpoint and validation interval (iterations)")
+    p.add_argument("--window", type=int, default=6, help="checkpoints averaged into a pick")
+    p.add_argument("--score-seeds", type=int, default=4, help="fresh noise seeds (from 2) that score a pick")
+    p.add_argument("--dry-run", action="store_true", help="print the steps still to run and stop")
+    args = p.parse_args(argv)
+    if args.iterations < args.every * args.window:
+        raise FlagValueError(f"--iterations is {args.iterations}", "on the command line",
+                             f"give at least --every x --window = {args.every * args.window} checkpoints' worth")
+    root = args.root.expanduser()
+    while True:
+        steps = plan(root, args, extra)
+        if args.dry_run or not steps:
+            break
+        step = steps[0]
+        if step.kind == "pick" and step.note.startswith("equal_hours"):
+            curves = {r: read_curve(root / r / "validation" / "curve.csv") for r in args.recipes}
+            write_equal_hours_curves(root, args.recipes, equal_hours(curves))
+        print(step.line(), flush=True)
+        if step.argv[0] == "copy":  # one checkpoint within the hours: it is the pick
+            shutil.copyfile(step.argv[1], step.argv[2])
+            continue
+        rc = subprocess.call([sys.executable, *step.argv])
+        if rc != 0:
+            print(f"{step.recipe} {step.kind} ended with status {rc}: run the same command again to continue", file=sys.stderr)
+            return 1 if rc != 2 else 2
+        if step.kind == "train" and train_step(root, step.recipe, args, extra) is not None:
+            print(f"{step.recipe} stopped before iteration {args.iterations}: run the same command again to continue it")
+            return 1
+    if args.dry_run:
+        for step in steps:
+            print(step.line())
+        if not steps:
+            print("nothing left to run")
+        return 0
+    table = study_table(collect(root, args.recipes))
+    (root / "table.md").write_text(table)
+    print(table)
+    print(f"wrote {root / 'table.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main))  # a user's mistake (rgmt.errors.UserError): one line, status 2; --debug shows the traceback

@@ -1,0 +1,175 @@
+"""recipes/ablation_study.py: what it runs next from what its folder holds, the picks at equal
+hours, and the table (no training here: the folders are made by hand)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+
+import pytest
+import torch
+
+from rgmt.errors import FlagValueError
+from tests.scripts import RECIPES, load_script
+
+
+@pytest.fixture(scope="module")
+def study():
+    return load_script(RECIPES / "ablation_study.py", "rgmt_recipe_ablation_study")
+
+
+def args_for(study, **kw):
+    a = dict(motions=["walks.json:train"], validation=["walks.json:validation"], iterations=600, preset="corpus_cpu",
+             recipes=list(study.RECIPES), every=100, window=3, score_seeds=4)
+    a.update(kw)
+    return argparse.Namespace(**a)
+
+
+def finish_training(root, recipe, iterations=600):
+    ck = root / recipe / "checkpoints"
+    ck.mkdir(parents=True)
+    for name in (f"iter_{iterations // 2:06d}.pt", f"iter_{iterations:06d}.pt", "last.pt"):
+        (ck / name).write_bytes(b"")
+
+
+def write_curve(root, recipe, hours_per_100, iterations=600, success=None):
+    path = root / recipe / "validation" / "curve.csv"
+    path.parent.mkdir(parents=True)
+    fields = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg")
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for i in range(100, iterations + 1, 100):
+            s = success(i) if success else i / iterations
+            w.writerow({"iteration": i, "samples": i * 6144, "train_hours": i / 100 * hours_per_100, "success": s,
+                        "survival": s, "mpjpe_mm": 60.0, "heading_deg": 10.0})
+
+
+def test_an_empty_folder_starts_the_first_recipe(study, tmp_path):
+    steps = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2"])
+    assert [s.kind for s in steps] == ["train"]
+    argv = steps[0].argv
+    assert argv[0].endswith("train_full.py") and argv[argv.index("--preset") + 1] == "corpus_cpu"
+    assert argv[argv.index("--run.iterations") + 1] == "600" and argv[argv.index("--run-dir") + 1] == str(tmp_path / "train_full")
+    assert "walks.json:train" in argv and argv[-2:] == ("--run.torch_threads", "2")
+
+
+def test_a_stopped_run_resumes_with_resumable_flags_only(study, tmp_path):
+    ck = tmp_path / "train_full" / "checkpoints"
+    ck.mkdir(parents=True)
+    (ck / "iter_000200.pt").write_bytes(b"")
+    (ck / "last.pt").write_bytes(b"")
+    (step,) = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2", "--ppo.lr", "0.001"])
+    assert step.argv[1:3] == ("--resume", str(ck / "last.pt"))
+    assert "--run.torch_threads" in step.argv and "--ppo.lr" not in step.argv  # a resume keeps the run's config
+    assert "200" in step.note
+
+
+def test_finished_runs_are_validated_while_the_next_trains(study, tmp_path):
+    finish_training(tmp_path, "train_full")
+    steps = study.plan(tmp_path, args_for(study), [])
+    assert [(s.recipe, s.kind) for s in steps] == [("train_full", "validate"), ("ablate_selfattn", "train")]
+    v = steps[0].argv
+    assert v[0].endswith("validation_curve.py") and v[v.index("--every") + 1] == "100"
+    assert "walks.json:validation" in v and v[v.index("--out") + 1] == str(tmp_path / "train_full" / "validation")
+
+
+def test_picks_wait_for_every_curve_then_cover_both_budgets(study, tmp_path):
+    args = args_for(study)
+    for k, recipe in enumerate(study.RECIPES):
+        finish_training(tmp_path, recipe)
+        write_curve(tmp_path, recipe, hours_per_100=0.2 if recipe == "train_mlp_baseline" else 0.3)
+    steps = study.plan(tmp_path, args, [])
+    picks = [s for s in steps if s.kind == "pick"]
+    scores = [s for s in steps if s.kind == "score"]
+    assert len(picks) == 2 * len(study.RECIPES) and len(scores) == 2 * 3 * len(study.RECIPES)
+    hours = study.equal_hours({r: study.read_curve(tmp_path / r / "validation" / "curve.csv") for r in study.RECIPES})
+    assert hours == pytest.approx(1.2)  # the MLP's whole budget: 6 x 0.2 h
+    eh = [s for s in picks if "equal_hours" in s.note]
+    assert all("--curve" in s.argv for s in eh) and all("1.20 h" in s.note for s in eh)
+    noisy = [s for s in scores if s.note.endswith("noise200")]
+    assert all(s.argv[s.argv.index("--cmd-noise") + 1] == "2.0" and "--noisy-pd-anchor" in s.argv for s in noisy)
+    assert all(s.argv[s.argv.index("--first-seed") + 1] == "2" for s in scores)
+    # the equal-hours curves keep only what was reached within those hours
+    study.write_equal_hours_curves(tmp_path, study.RECIPES, hours)
+    full = study.read_curve(tmp_path / "train_full" / "validation" / "curve_equal_hours.csv")
+    assert [int(r["iteration"]) for r in full] == [100, 200, 300, 400]  # 0.3 h each: 1.2 h at 400
+    mlp = study.read_curve(tmp_path / "train_mlp_baseline" / "validation" / "curve_equal_hours.csv")
+    assert len(mlp) == 6
+
+
+def test_the_table_reads_the_scores(study, tmp_path):
+    def metrics(folder, success, mpjpe, crouching):
+        folder.mkdir(parents=True)
+        doc = {"policies": {"p": {"aggregate": {"success": success, "success_std": 0.02, "mpjpe_mm": mpjpe, "mpjpe_mm_std": 1.5},
+                                  "meta": {"segment_kinds": {"all": {"crouching": {"segments": 7, "success": crouching}}}}}}}
+        (folder / "metrics.json").write_text(json.dumps(doc))
+
+    metrics(tmp_path / "clean", 0.7, 55.0, 2 / 7)
+    metrics(tmp_path / "noise100", 0.6, 58.0, 0.0)
+    clean, n100 = study._score(tmp_path / "clean"), study._score(tmp_path / "noise100")
+    assert clean["success"] == 0.7 and clean["crouching_segments"] == 7
+    cost = {"window": "1000-1500", "samples_m": 9.2, "hours": 1.5}
+    rows = {"train_full": {"equal_samples": {"cost": cost, "clean": clean, "noise100": n100, "noise200": None}}}
+    text = study.study_table(rows)
+    assert "| full model (`train_full`) | 70.0 ± 2.0 % / 55.0 ± 1.5 mm | 60.0 ± 2.0 % / 58.0 ± 1.5 mm | - | 28.6 % of 7 |" in text
+    assert "1000-1500 | 9.2 M | 1.50 |" in text
+
+
+def test_pick_cost_comes_from_the_averaged_checkpoint(study, tmp_path):
+    ckpt = {"config": {"run": {"num_envs": 256}, "ppo": {"steps_per_env": 24}}, "iteration": 600,
+            "history": {"perf/iteration_s": [[i, 3.6] for i in range(1, 601)]}, "averaged": {"iterations": [400, 500, 600]}}
+    torch.save(ckpt, tmp_path / "pick.pt")
+    cost = study._pick_cost(tmp_path / "pick.pt")
+    assert cost["window"] == "400-600" and cost["samples_m"] == pytest.approx(600 * 6144 / 1e6)
+    assert cost["hours"] == pytest.approx(0.6)
+
+
+def test_a_budget_below_one_window_is_a_user_error(study, tmp_path):
+    with pytest.raises(FlagValueError, match="--iterations"):
+        study.main(["--root", str(tmp_path), "--motions", "a.csv", "--validation", "b.csv", "--iterations", "300"])
+    assert study.main(["--root", str(tmp_path), "--motions", "a.csv", "--validation", "b.csv", "--dry-run"]) == 0
+
+
+def test_a_slower_run_gets_a_smaller_window_at_equal_hours(study, tmp_path):
+    args = args_for(study, window=6)
+    for recipe in study.RECIPES:
+        finish_training(tmp_path, recipe)
+        hours = {"train_mlp_baseline": 0.1, "train_full": 0.5, "ablate_cnn_histenc": 0.7}.get(recipe, 0.3)
+        write_curve(tmp_path, recipe, hours_per_100=hours)
+    steps = study.plan(tmp_path, args, [])
+    picks = {(s.recipe, s.note.split(",")[0]): s for s in steps if s.kind == "pick"}
+    assert picks["train_mlp_baseline", "equal_hours"].argv[2] == "6"  # its whole curve: 0.6 h
+    assert picks["ablate_selfattn", "equal_hours"].argv[2] == "2"  # 0.3 h each: two checkpoints by 0.6 h
+    only = picks["train_full", "equal_hours"]  # 0.5 h each: one checkpoint by 0.6 h, which is the pick
+    assert only.argv[0] == "copy" and only.argv[1].endswith("iter_000100.pt") and "copy" in only.line()
+    # 0.7 h each: nothing by 0.6 h, so no pick and no score at equal hours
+    assert ("ablate_cnn_histenc", "equal_hours") not in picks and ("ablate_cnn_histenc", "equal_samples") in picks
+    assert not [s for s in steps if s.recipe == "ablate_cnn_histenc" and s.note.startswith("equal_hours")]
+
+
+@pytest.mark.slow
+def test_the_study_runs_end_to_end_at_smoke_scale(tmp_path):
+    """Two recipes, two iterations each, through training, validation, picks, scores and the table (about a minute)."""
+    import subprocess
+    import sys
+
+    from tests.conftest import SHARED_MOTIONS
+
+    shared = SHARED_MOTIONS.parent
+    if not (shared / "lafan1_g1").is_dir():
+        pytest.skip(f"LAFAN1 motions not available: {shared / 'lafan1_g1'}")
+    root = tmp_path / "study"
+    cmd = [sys.executable, str(RECIPES / "ablation_study.py"), "--root", str(root),
+           "--motions", str(shared / "lafan1_g1" / "walk1_subject1.csv") + "[0:600]",
+           "--validation", str(shared / "lafan1_g1" / "walk2_subject3.csv") + "[0:300]",
+           "--preset", "smoke", "--iterations", "2", "--every", "1", "--window", "2", "--score-seeds", "1",
+           "--recipes", "train_full", "train_mlp_baseline", "--", "--run.logger", "csv", "--run.progress", "false"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = (root / "table.md").read_text()
+    assert "full model (`train_full`)" in table and "At equal training hours" in table
+    sep = cmd.index("--")
+    again = subprocess.run([*cmd[:sep], "--dry-run", *cmd[sep:]], capture_output=True, text=True, timeout=300)
+    assert "nothing left to run" in again.stdout
