@@ -155,6 +155,11 @@ class G1TrackingEnvConfig:
     # frame in the step input, so that a corrupted reference also corrupts the setpoint, as it
     # does on a robot fed by a noisy source (evaluation under command noise).
     pd_anchor_key: str | None = None
+    # Action latency: the PD target computed at a control step reaches the motors this many control
+    # steps later (0 / 1 / 2 = 0 / 20 / 40 ms at 50 Hz), drawn per env at each reset in [lo, hi]. The
+    # whole target is late, reference included, as a command delayed on its way to the robot's motor
+    # drivers would be; the policy still sees its own last action. (0, 0): none.
+    action_delay_steps: tuple[int, int] = (0, 0)
     max_joint_velocity: float = 200.0  # rad/s or m/s: beyond this a world counts as unstable
     reward: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)

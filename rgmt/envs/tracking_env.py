@@ -141,6 +141,13 @@ class G1TrackingEnv(EnvBase):
         self.start_frame = z(n, dtype=torch.long)
         self.episode_step = z(n, dtype=torch.long)
         self.last_action = z(n, g1.NUM_JOINTS)
+        lo, hi = (int(v) for v in cfg.action_delay_steps)
+        if not 0 <= lo <= hi:
+            raise ValueError(f"action_delay_steps must be (lo, hi) with 0 <= lo <= hi control steps, got {cfg.action_delay_steps}")
+        self.action_delay = z(n, dtype=torch.long)  # per env, drawn at reset
+        # the last hi + 1 PD targets, newest first: what reaches the motors is action_delay steps old
+        self._target_history = z(n, hi + 1, g1.NUM_JOINTS) if hi > 0 else None
+        self._env_index = torch.arange(n, device=dev)
         self.recovering = z(n, dtype=torch.bool)
         self.recovery_env = z(n, dtype=torch.bool)
         self.recovery_steps = z(n, dtype=torch.long)
@@ -263,6 +270,11 @@ class G1TrackingEnv(EnvBase):
         self.episode_step[ids] = 0
         self.last_action[ids] = 0.0
         ref = self._reference(clip, frame)
+        if self._target_history is not None:
+            lo, hi = (int(v) for v in cfg.action_delay_steps)
+            self.action_delay[ids] = torch.randint(lo, hi + 1, (k,), device=self.device, generator=self._rng)
+            # until the first targets arrive the motors hold the start's reference pose (a = 0)
+            self._target_history[ids] = ref["joint_pos"][:, None, :]
         root_ref_pos, root_ref_quat = ref["root_pos"], ref["root_quat"]
         # --- reference state initialisation with BeyondMimic's noise ranges
         pos = root_ref_pos + self._uniform((k, 3), [r.pos_xy, r.pos_xy, r.pos_z])
@@ -319,6 +331,9 @@ class G1TrackingEnv(EnvBase):
                                "(add CommandNoise(current_key=...) / TransformsConfig.noisy_command_key)")
             q_ref = anchor[..., 9 : 9 + g1.NUM_JOINTS].to(self.device)
         target = q_ref + self.action_scale * action
+        if self._target_history is not None:
+            self._target_history = torch.cat([target[:, None], self._target_history[:, :-1]], dim=1)
+            target = self._target_history[self._env_index, self.action_delay]
         xfrc = self._external_forces()
         unstable = self.sim.step(target, xfrc)
         state = self.sim.state

@@ -423,6 +423,10 @@ def validate_config(cfg: TrainConfig) -> None:
     for flag, value in (("--ppo.gamma", ppo.gamma), ("--ppo.lmbda", ppo.lmbda),
                         ("--env.fall_recovery.probability", env.fall_recovery.probability)):
         check_range(flag, float(value), low=0.0, high=1.0)
+    lo, hi = env.action_delay_steps
+    if not 0 <= lo <= hi:
+        raise FlagValueError(f"--env.action_delay_steps is {lo} {hi}", "on the command line",
+                             "give LO HI control steps with 0 <= LO <= HI (1 step = 20 ms at 50 Hz)")
     check_choice("--run.logger", run.logger, LOGGERS)
     check_choice("--arch.history_encoder", cfg.arch.history_encoder, HISTORY_ENCODERS)
     check_choice("--arch.command_encoder", cfg.arch.command_encoder, COMMAND_ENCODERS)

@@ -28,7 +28,7 @@ def make_env(
 
 
 def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfig:
-    """Deterministic tracking from the clip start: no start noise, pushes or randomisation, and no
+    """Deterministic tracking from the clip start: no start noise, pushes, randomisation or latency, and no
     early terminations (falls are measured with the paper's criterion instead); fall recovery may
     still act on the policy's side, but no env starts fallen."""
     cfg = copy.deepcopy(env_config)
@@ -38,6 +38,7 @@ def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfi
     r.adaptive_sampling = False
     cfg.fall_recovery.enabled = False
     cfg.domain_randomization.enabled = False
+    cfg.action_delay_steps = (0, 0)  # latency is randomisation too: a perturbation of its own (not the nominal protocol)
     t = cfg.termination
     t.anchor_height_threshold = t.orientation_threshold = t.end_effector_height_threshold = float("inf")
     t.episode_length_s = 1e9
