@@ -7,7 +7,8 @@ Protocol (what the numbers mean)
   length; each segment is an episode that starts from the reference state at its first frame
   (so one early fall does not hide the rest of a 4-minute clip). Segment starts are
   ``floor(linspace(0, T - 1, n + 1))[:-1]`` with ``n = ceil((T - 1) / (segment_s · fps))``.
-* Start-state noise, pushes and domain randomisation are off, early terminations are off; fall
+* Start-state noise, pushes, domain randomisation, action latency and sensor offsets are off
+  (``EvaluationConfig.sensor_offset_level`` switches the offsets on), early terminations are off; fall
   recovery is not used to start episodes but the policy is free to recover. Observation noise
   and command noise come from the transforms config (``EvaluationConfig`` can override their
   levels); the policy acts deterministically (the Gaussian mean).
@@ -58,6 +59,9 @@ class EvaluationConfig:
     max_segments_per_clip: int | None = None  # None: every segment (set for quick looks)
     clips: tuple[str, ...] = ()  # evaluate only these clips (names); () = all
     noisy_pd_anchor: bool = False  # command noise also moves the PD anchor q_ref (as on a robot)
+    # per-episode sensor offsets (ObservationNoiseConfig.offset_*): a perturbation, so off here
+    # whatever the policy was trained with
+    sensor_offset_level: float = 0.0
     progress: bool = False
 
 
@@ -225,6 +229,7 @@ def evaluate(
         tcfg.observation_noise.level = float(cfg.observation_noise_level)
     if cfg.command_noise_level is not None:
         tcfg.command_noise.level = float(cfg.command_noise_level)
+    tcfg.observation_noise.offset_level = float(cfg.sensor_offset_level)
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
     if cfg.noisy_pd_anchor:
@@ -239,7 +244,8 @@ def evaluate(
     result = summarise(episodes, library, chosen, cfg.seeds, subsets)
     result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
                    "command_noise_level": tcfg.command_noise.level,
-                   "noisy_pd_anchor": cfg.noisy_pd_anchor, "fps": library.fps, "segments": len(segs)}
+                   "noisy_pd_anchor": cfg.noisy_pd_anchor, "sensor_offset_level": cfg.sensor_offset_level,
+                   "fps": library.fps, "segments": len(segs)}
     return result
 
 

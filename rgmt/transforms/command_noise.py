@@ -131,19 +131,7 @@ class CommandNoise(RootOnlyOutputs, SeededNoise, Transform):
         return None if c is None else c * self.scale.to(c.device) * self.offset_level
 
     def _resample_offsets(self, batch: torch.Size, like: torch.Tensor, rows: torch.Tensor | None) -> None:
-        D = self.scale.numel()
-        c = self.__dict__["_offset"]
-        if c is None or c.shape != (*batch, D):
-            c = torch.zeros((*batch, D), device=like.device, dtype=like.dtype)
-            rows = None  # new batch layout: draw every row
-        elif c.device != like.device:
-            c = c.to(like.device)
-        fresh = self._uniform((*batch, D), like)
-        if rows is None:
-            c = fresh
-        else:
-            c = torch.where(rows.reshape(*batch, 1), fresh, c)
-        self.__dict__["_offset"] = c
+        self.__dict__["_offset"] = self._redraw_rows(self.__dict__["_offset"], batch, self.scale.numel(), like, rows)
 
     # ------------------------------------------------------------------ data
     def noisy(self, command: torch.Tensor, batch_dims: int) -> torch.Tensor:

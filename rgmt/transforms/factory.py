@@ -109,7 +109,7 @@ def make_paper_transforms(
     if cfg.ref_root_orientation:
         stack.append(ObservationNoise(
             cfg.observation_noise, level=observation_noise_level, in_key=K.REF_ROOT_ORIENTATION,
-            out_key=K.ACTOR_REF_ROOT_ORIENTATION, root_only=root_only,
+            out_key=K.ACTOR_REF_ROOT_ORIENTATION, root_only=root_only, offset_level=0.0,
             scale=torch.full((K.REF_ROOT_ORIENTATION_DIM,), float(cfg.ref_root_orientation_noise)),
         ))
     if seed is not None:
