@@ -198,6 +198,8 @@ def test_randomised_worlds_match_the_reference_and_differ_from_each_other():
         mass_scale=0.9 + 0.2 * torch.rand(n, model.nbody, generator=g, dtype=torch.float64),
         kp_scale=0.9 + 0.2 * torch.rand(n, model.nu, generator=g, dtype=torch.float64),
         kd_scale=0.9 + 0.2 * torch.rand(n, model.nu, generator=g, dtype=torch.float64),
+        added_mass=torch.tensor([0.0, 3.0, 6.0], dtype=torch.float64),
+        effort_scale=torch.tensor([1.0, 0.8, 1.2], dtype=torch.float64)[:, None].expand(n, model.nu).contiguous(),
     )
     ref, new = _pair(n, per_env_models=True)
     q, v = _starts(1)
@@ -212,7 +214,12 @@ def test_randomised_worlds_match_the_reference_and_differ_from_each_other():
     st = new.state
     assert not torch.equal(st.qpos[0], st.qpos[1]) and not torch.equal(st.qpos[1], st.qpos[2])
     m1 = new.world_model(1)
-    np.testing.assert_allclose(m1.body_mass[1:], model.body_mass[1:] * params.mass_scale[1, 1:].numpy())
+    torso = params.com_body
+    expected = model.body_mass * params.mass_scale[1].numpy()
+    expected[torso] += 3.0  # the payload
+    np.testing.assert_allclose(m1.body_mass[1:], expected[1:])
+    np.testing.assert_allclose(m1.actuator_forcerange, 0.8 * model.actuator_forcerange)
+    np.testing.assert_allclose(ref.world_model(2).actuator_forcerange, 1.2 * model.actuator_forcerange)
     assert m1.geom_friction[geoms[0], 0] == 0.3 and model.geom_friction[geoms[0], 0] != 0.3  # the env's model untouched
     with pytest.raises(RuntimeError, match="per_env_models"):
         MujocoBatchBackend(model, 2).randomize_model(params)

@@ -52,6 +52,8 @@ def dr_env(stand_library):
     cfg = G1TrackingEnvConfig(sim="warp")
     cfg.fall_recovery.probability = 0.5
     cfg.domain_randomization.enabled = True
+    cfg.domain_randomization.torso_added_mass = (0.0, 6.0)
+    cfg.domain_randomization.effort_scale = (0.8, 1.2)
     env = G1TrackingEnv(stand_library, num_envs=4, config=cfg, seed=0, device=DEVICE)
     yield env
     env.close()
@@ -199,10 +201,21 @@ def test_randomised_fields_differ_per_world_and_stay_in_range(dr_env):
     assert friction[:, 0].unique().numel() == 4
     assert (friction >= cfg.foot_friction[0]).all() and (friction <= cfg.foot_friction[1]).all()
     mass = sim.model_field("body_mass")[:, 1:].cpu() / torch.as_tensor(base.body_mass[1:], dtype=torch.float32)
-    assert (mass >= cfg.mass_scale[0] - 1e-6).all() and (mass <= cfg.mass_scale[1] + 1e-6).all()
+    scaled = torch.ones(mass.shape[1], dtype=torch.bool)
+    scaled[dr_env.randomizer.torso - 1] = False  # the torso also carries the payload (below)
+    assert (mass[:, scaled] >= cfg.mass_scale[0] - 1e-6).all() and (mass[:, scaled] <= cfg.mass_scale[1] + 1e-6).all()
     assert mass[:, 0].unique().numel() == 4
     kp = sim.model_field("actuator_gainprm")[:, :, 0].cpu() / torch.as_tensor(base.actuator_gainprm[:, 0], dtype=torch.float32)
     assert (kp >= cfg.kp_scale[0] - 1e-6).all() and (kp <= cfg.kp_scale[1] + 1e-6).all() and kp[:, 0].unique().numel() == 4
+    # the payload and the torque limits: one value per world, in range
+    torso = dr_env.randomizer.torso
+    drawn_scale = torch.as_tensor(dr_env.randomizer.drawn["mass_scale"][:, torso], dtype=torch.float32)
+    payload = sim.model_field("body_mass")[:, torso].cpu() - float(base.body_mass[torso]) * drawn_scale
+    assert torch.allclose(payload, torch.as_tensor(dr_env.randomizer.drawn["torso_added_mass"], dtype=torch.float32), atol=1e-4)
+    assert (payload >= -1e-4).all() and (payload <= 6.0 + 1e-4).all() and payload.unique().numel() == 4
+    effort = sim.model_field("actuator_forcerange")[:, :, 1].cpu() / torch.as_tensor(base.actuator_forcerange[:, 1], dtype=torch.float32)
+    assert (effort >= 0.8 - 1e-6).all() and (effort <= 1.2 + 1e-6).all() and torch.allclose(effort, effort[:, :1].expand_as(effort))
+    np.testing.assert_allclose(sim.world_model(1).actuator_forcerange[:, 1], base.actuator_forcerange[:, 1] * effort[1].numpy(), rtol=1e-5)
     com = sim.model_field("body_ipos")[:, dr_env.randomizer.torso].cpu() - torch.as_tensor(base.body_ipos[dr_env.randomizer.torso], dtype=torch.float32)
     assert (com.abs() <= torch.tensor(cfg.torso_com_offset) + 1e-6).all() and com[:, 0].unique().numel() == 4
     # the host model of a world (rendering) carries that world's values

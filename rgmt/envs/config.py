@@ -107,6 +107,8 @@ class DomainRandomizationConfig:
     mass_scale: tuple[float, float] = (0.9, 1.1)  # rgmt's choice: per-body mass scale
     kp_scale: tuple[float, float] = (0.9, 1.1)  # rgmt's choice
     kd_scale: tuple[float, float] = (0.9, 1.1)
+    torso_added_mass: tuple[float, float] = (0.0, 0.0)  # kg, uniform: a payload at the torso's COM (rgmt's)
+    effort_scale: tuple[float, float] = (1.0, 1.0)  # the motors' torque limits x this (rgmt's)
     push_interval_s: tuple[float, float] = (1.0, 3.0)  # BeyondMimic
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)  # m/s, uniform ±
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)  # rad/s, uniform ±

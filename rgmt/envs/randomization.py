@@ -1,6 +1,7 @@
 """Domain randomisation: per-world model parameters at startup, velocity pushes at intervals.
 
-Model parameters (foot friction, torso COM, link masses, PD gains) are drawn once per world when
+Model parameters (foot friction, torso COM, link masses, PD gains, a torso payload, the motors'
+torque limits; the last two one value per world) are drawn once per world when
 the env is built, as BeyondMimic does ("startup" events), so the step and reset paths stay free
 of model edits. Pushes add a random root velocity to the worlds whose push timer ran out.
 
@@ -53,11 +54,14 @@ class DomainRandomizer:
             mass_scale=u(*cfg.mass_scale, n, nb),
             kp_scale=u(*cfg.kp_scale, n, nu),
             kd_scale=u(*cfg.kd_scale, n, nu),
+            added_mass=u(*cfg.torso_added_mass, n) if tuple(cfg.torso_added_mass) != (0.0, 0.0) else None,
+            effort_scale=u(*cfg.effort_scale, n, 1).expand(n, nu).contiguous() if tuple(cfg.effort_scale) != (1.0, 1.0) else None,
         )
         self.sim.randomize_model(params)
         self.drawn = {k: getattr(params, f).cpu().numpy() for k, f in (
             ("foot_friction", "foot_friction"), ("torso_com_offset", "com_offset"), ("mass_scale", "mass_scale"),
-            ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"))}
+            ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"), ("torso_added_mass", "added_mass"),
+            ("effort_scale", "effort_scale")) if getattr(params, f) is not None}
         return self.drawn
 
     def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:

@@ -68,6 +68,10 @@ class ModelRandomization:
     mass_scale: Tensor  # [N, nbody] (index 0, the world body, is ignored)
     kp_scale: Tensor  # [N, nu]
     kd_scale: Tensor  # [N, nu]
+    # a payload on com_body: kg added to its mass at its (offset) COM, so its inertia about the COM
+    # stays (a compact load); None: none
+    added_mass: Tensor | None = None  # [N]
+    effort_scale: Tensor | None = None  # [N, nu] multiplies the actuators' force limits; None: nominal
 
 
 class SimBackend(Protocol):

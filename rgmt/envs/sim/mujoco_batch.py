@@ -200,6 +200,10 @@ class MujocoBatchBackend(HostStateCache):
         bias = b.expand("actuator_biasprm")
         bias[:, :, 1] = base.actuator_biasprm[:, 1] * kp
         bias[:, :, 2] = base.actuator_biasprm[:, 2] * kd
+        if params.added_mass is not None:
+            b.expand("body_mass")[:, body] += _np(params.added_mass)
+        if params.effort_scale is not None:
+            b.expand("actuator_forcerange")[:] = base.actuator_forcerange * _np(params.effort_scale)[:, :, None]
         self._models.clear()
 
     def world_model(self, index: int) -> mujoco.MjModel:

@@ -202,6 +202,10 @@ class MujocoCpuBackend(HostStateCache):
             m.actuator_gainprm[:, 0] = base.actuator_gainprm[:, 0] * kp[i]
             m.actuator_biasprm[:, 1] = base.actuator_biasprm[:, 1] * kp[i]
             m.actuator_biasprm[:, 2] = base.actuator_biasprm[:, 2] * kd[i]
+            if params.added_mass is not None:
+                m.body_mass[b] += np64(params.added_mass)[i]
+            if params.effort_scale is not None:
+                m.actuator_forcerange[:] = base.actuator_forcerange * np64(params.effort_scale)[i][:, None]
 
     def world_model(self, index: int) -> mujoco.MjModel:
         return self.models[index]

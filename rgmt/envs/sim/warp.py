@@ -55,7 +55,8 @@ from rgmt.envs.sim.base import CLOCK_EPOCH, ModelRandomization, SimState
 from rgmt.math.quaternion import quat_apply, quat_from_euler_xyz, quat_mul, quat_yaw
 
 # model fields written by randomize_model; one copy per world when per_env_models is set
-_RANDOMIZED_FIELDS = ("geom_friction", "body_ipos", "body_mass", "body_inertia", "actuator_gainprm", "actuator_biasprm")
+_RANDOMIZED_FIELDS = ("geom_friction", "body_ipos", "body_mass", "body_inertia", "actuator_gainprm", "actuator_biasprm",
+                      "actuator_forcerange")
 _INSTALL_HINT = "install them with `pip install 'rgmt[gpu]'` (or `pip install mujoco-warp warp-lang`), or use --env.sim mujoco"
 
 
@@ -451,6 +452,10 @@ class MujocoWarpBackend:
         gain[:, :, 0] = f(base.actuator_gainprm[:, 0]) * kp
         bias[:, :, 1] = f(base.actuator_biasprm[:, 1]) * kp
         bias[:, :, 2] = f(base.actuator_biasprm[:, 2]) * kd
+        if params.added_mass is not None:
+            t(m.body_mass, requires_grad=False)[:, b] += f(params.added_mass)
+        if params.effort_scale is not None:
+            t(m.actuator_forcerange, requires_grad=False)[:] = f(base.actuator_forcerange) * f(params.effort_scale)[:, :, None]
         self._host_models.clear()
 
     def model_field(self, name: str) -> Tensor:
