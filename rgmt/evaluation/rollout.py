@@ -62,6 +62,8 @@ class EvaluationConfig:
     # per-episode sensor offsets (ObservationNoiseConfig.offset_*): a perturbation, so off here
     # whatever the policy was trained with
     sensor_offset_level: float = 0.0
+    # a named perturbation (rgmt.evaluation.perturbations): changes the env and the knobs above
+    perturbation: object | None = None
     progress: bool = False
 
 
@@ -224,6 +226,8 @@ def evaluate(
     fields of ``config`` (e.g. ``seeds=(0, 1, 2)``, ``segment_s=5.0``).
     """
     cfg = resolve_config(config, overrides, library, subsets)
+    if cfg.perturbation is not None:
+        cfg = cfg.perturbation.apply_evaluation(cfg)
     tcfg = copy.deepcopy(transforms_config)
     if cfg.observation_noise_level is not None:
         tcfg.observation_noise.level = float(cfg.observation_noise_level)
@@ -232,6 +236,8 @@ def evaluate(
     tcfg.observation_noise.offset_level = float(cfg.sensor_offset_level)
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
+    if cfg.perturbation is not None:
+        env_cfg = cfg.perturbation.apply_env(env_cfg)
     if cfg.noisy_pd_anchor:
         tcfg.noisy_command_key = tcfg.noisy_command_key or "noisy_command"
         env_cfg.pd_anchor_key = tcfg.noisy_command_key
@@ -246,6 +252,9 @@ def evaluate(
                    "command_noise_level": tcfg.command_noise.level,
                    "noisy_pd_anchor": cfg.noisy_pd_anchor, "sensor_offset_level": cfg.sensor_offset_level,
                    "fps": library.fps, "segments": len(segs)}
+    if cfg.perturbation is not None:
+        pert = cfg.perturbation
+        result.meta["perturbation"] = {"family": pert.family, "level": pert.level, "describe": pert.describe}
     return result
 
 

@@ -1,0 +1,42 @@
+"""recipes/robustness.py: the JSON the issue asks for, its table and figure, on a tiny motion set."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rgmt.errors import FlagValueError
+from rgmt.evaluation.perturbations import DEPLOY, family_levels
+from rgmt.motion import MotionLibrary
+from tests.scripts import RECIPES, load_script
+from tests.test_env import stand_clip
+
+
+@pytest.fixture(scope="module")
+def robustness():
+    return load_script(RECIPES / "robustness.py", "rgmt_recipe_robustness")
+
+
+def test_json_table_and_figure(robustness, tmp_path, capsys):
+    lib = MotionLibrary.from_clips([stand_clip(0.4)]).save(tmp_path / "stand.pt")
+    out = tmp_path / "robust"
+    assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "latency,friction", "--level", "all",
+                            "--seeds", "1", "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    (entry,) = doc["policies"].values()
+    assert set(entry) == {"nominal", "families"} and {"success", "survival", "mpjpe_mm"} <= set(entry["nominal"])
+    assert list(entry["families"]) == ["latency", "friction"]
+    for family in ("latency", "friction"):
+        assert list(entry["families"][family]) == family_levels(family) and DEPLOY in entry["families"][family]
+    assert doc["meta"]["families"]["friction"][DEPLOY] == "foot friction 0.3"
+    assert "latency" in (out / "table.txt").read_text() and (out / "robustness.png").stat().st_size > 0
+    # --quick: the deploy level of each family asked for, one seed
+    assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "sensor", "--quick", "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    assert list(next(iter(doc["policies"].values()))["families"]["sensor"]) == [DEPLOY] and doc["meta"]["seeds"] == [0]
+
+
+def test_an_unknown_family_is_named(robustness, tmp_path):
+    with pytest.raises(FlagValueError, match="wind"):
+        robustness.main(["--zero-policy", "--perturb", "push,wind", "--out", str(tmp_path)])
