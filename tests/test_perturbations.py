@@ -112,3 +112,5 @@ def test_each_family_runs_under_the_evaluator(library, family):
         assert meta["command_noise_level"] == 1.0 and meta["noisy_pd_anchor"] is True
     if family == "sensor":
         assert meta["sensor_offset_level"] == 1.0
+    if family == "latency":  # both ways: the PD targets (env) and the actor's observations (transforms)
+        assert meta["observation_delay_steps"] == 1

@@ -18,8 +18,8 @@ tracking task; the levels are the robustness suite's):
   ±(0.025, 0.05, 0.05) m; deploy 3 kg;
 * ``motor``: kp and kd x 0.8 / 1.0 / 1.2, and the torque limits x 0.8 (``torque 0.8``); deploy:
   kp, kd and torque limits each drawn per world within ±10 %;
-* ``latency``: the PD target reaches the motors 0 / 1 / 2 control steps late (0 / 20 / 40 ms);
-  deploy 20 ms (observation latency is not modelled yet);
+* ``latency``: the PD target reaches the motors, and the actor reads its observations, 0 / 1 / 2
+  control steps late (0 / 20 / 40 ms each way); deploy 20 ms;
 * ``sensor``: per-episode gyro bias, IMU tilt and joint-encoder offsets (±0.02 rad) at
   0.5 / 1 / 2 times :class:`~rgmt.transforms.observation_noise.ObservationNoiseConfig`'s offset
   ranges; deploy 1;
@@ -114,15 +114,15 @@ def _latency(steps: int):
     def env(cfg):
         cfg.action_delay_steps = (steps, steps)
         return cfg
-    return env, f"PD targets {steps} control step(s) late"
+    return env, f"PD targets and the actor's observations {steps} control step(s) late", {"observation_delay_steps": steps}
 
 
 def _table(entries: dict[str, tuple], family: str, knobs: Callable | None = None) -> dict[str, Perturbation]:
     out = {}
     for level, made in entries.items():
         if knobs is None:
-            env, text = made
-            out[level] = Perturbation(family, level, env=env, describe=text)
+            env, text, *evaluation = made
+            out[level] = Perturbation(family, level, env=env, evaluation=evaluation[0] if evaluation else {}, describe=text)
         else:
             out[level] = Perturbation(family, level, evaluation=knobs(made), describe=f"{family} x {made:g}")
     return out

@@ -7,7 +7,7 @@ Protocol (what the numbers mean)
   length; each segment is an episode that starts from the reference state at its first frame
   (so one early fall does not hide the rest of a 4-minute clip). Segment starts are
   ``floor(linspace(0, T - 1, n + 1))[:-1]`` with ``n = ceil((T - 1) / (segment_s · fps))``.
-* Start-state noise, pushes, domain randomisation, action latency and sensor offsets are off
+* Start-state noise, pushes, domain randomisation, action and observation latency and sensor offsets are off
   (``EvaluationConfig.sensor_offset_level`` switches the offsets on), early terminations are off; fall
   recovery is not used to start episodes but the policy is free to recover. Observation noise
   and command noise come from the transforms config (``EvaluationConfig`` can override their
@@ -62,6 +62,7 @@ class EvaluationConfig:
     # per-episode sensor offsets (ObservationNoiseConfig.offset_*): a perturbation, so off here
     # whatever the policy was trained with
     sensor_offset_level: float = 0.0
+    observation_delay_steps: int = 0  # the actor's observations this many control steps late (latency)
     # a named perturbation (rgmt.evaluation.perturbations): changes the env and the knobs above
     perturbation: object | None = None
     progress: bool = False
@@ -234,6 +235,7 @@ def evaluate(
     if cfg.command_noise_level is not None:
         tcfg.command_noise.level = float(cfg.command_noise_level)
     tcfg.observation_noise.offset_level = float(cfg.sensor_offset_level)
+    tcfg.observation_delay_steps = (int(cfg.observation_delay_steps),) * 2
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
     if cfg.perturbation is not None:
@@ -251,6 +253,7 @@ def evaluate(
     result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": tcfg.observation_noise.level,
                    "command_noise_level": tcfg.command_noise.level,
                    "noisy_pd_anchor": cfg.noisy_pd_anchor, "sensor_offset_level": cfg.sensor_offset_level,
+                   "observation_delay_steps": cfg.observation_delay_steps,
                    "fps": library.fps, "segments": len(segs)}
     if cfg.perturbation is not None:
         pert = cfg.perturbation

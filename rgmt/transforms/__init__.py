@@ -4,6 +4,7 @@ Each is an ordinary :class:`torchrl.envs.transforms.Transform` usable with ``Tra
 ``Compose`` on any env that writes the keys of :mod:`rgmt.keys`:
 
 * :class:`ObservationNoise`: ``proprio`` → ``actor_proprio`` (uniform sensor noise, actor only);
+* :class:`ObservationDelay`: ``actor_proprio`` as it was a few control steps ago (latency);
 * :class:`ProprioHistory`: ``actor_proprio`` → ``proprio_history`` [K+1, D], newest last;
 * :class:`CommandWindow`: ``motion_clip``/``motion_frame`` → ``command_window`` [2L+1, 38] and
   ``command_window_mask``, offline or streaming (causal / look-ahead / delayed);
@@ -19,12 +20,14 @@ from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
 from rgmt.transforms.command_window import CommandWindow
 from rgmt.transforms.factory import TransformsConfig, find_transform, make_paper_transforms, seed_transforms
 from rgmt.transforms.history import ProprioHistory, RootOnlyOutputs, torchrl_layout
+from rgmt.transforms.observation_delay import ObservationDelay
 from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
 
 __all__ = [
     "CommandNoise",
     "CommandNoiseConfig",
     "CommandWindow",
+    "ObservationDelay",
     "ObservationNoise",
     "ObservationNoiseConfig",
     "ProprioHistory",

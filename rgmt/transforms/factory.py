@@ -4,6 +4,8 @@ Order matters and is fixed here:
 
 1. :class:`ObservationNoise` ``proprio → actor_proprio`` (noise *before* the history, so the
    history holds the observations the actor actually saw);
+   then, only with ``TransformsConfig.observation_delay_steps``, :class:`ObservationDelay` on
+   ``actor_proprio`` in place (observation latency);
 2. :class:`ProprioHistory` ``actor_proprio → proprio_history`` [K+1, 93];
 3. :class:`CommandWindow` ``motion_clip, motion_frame → command_window [2L+1, 38], mask``;
 4. :class:`CommandNoise` on ``command_window`` in place (the actor's window; the critic's
@@ -37,6 +39,7 @@ from rgmt.motion.library import MotionLibrary
 from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
 from rgmt.transforms.command_window import CommandWindow
 from rgmt.transforms.history import ProprioHistory
+from rgmt.transforms.observation_delay import ObservationDelay
 from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
 
 __all__ = ["TransformsConfig", "make_paper_transforms", "seed_transforms", "find_transform"]
@@ -53,6 +56,9 @@ class TransformsConfig:
     observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
     command_noise: CommandNoiseConfig = field(default_factory=lambda: CommandNoiseConfig(level=0.0))
     noisy_command_key: str | None = None  # also write the noisy current command under this key
+    # observation latency (ObservationDelay): the actor reads actor_proprio lo-hi control steps late,
+    # drawn per env at reset; (0, 0): none, and the stack is the paper's
+    observation_delay_steps: tuple[int, int] = (0, 0)
     # Not in the paper: the actor also observes the reference root orientation in the robot root
     # frame, i.e. its heading error (BeyondMimic's actor reads the same of its torso anchor,
     # motion_anchor_ori_b, with ±0.05 noise). The paper's g_t holds no heading, so its policies
@@ -95,8 +101,10 @@ def make_paper_transforms(
         library = getattr(env, "motion_library", None)
     seed = cfg.seed if seed is None else seed
     root_only = cfg.root_only if root_only is None else bool(root_only)
+    delay = tuple(int(v) for v in cfg.observation_delay_steps)
     stack = Compose(
         ObservationNoise(cfg.observation_noise, level=observation_noise_level, root_only=root_only),
+        *([ObservationDelay(delay)] if delay[1] > 0 else []),
         ProprioHistory(cfg.history_length, padding=cfg.history_padding, root_only=root_only),
         CommandWindow(library, cfg.window_half_length, lookahead=cfg.lookahead, root_only=root_only),
         CommandNoise(
