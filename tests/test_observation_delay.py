@@ -25,7 +25,7 @@ def test_a_fixed_delay_hands_out_the_observation_of_d_steps_before():
     delay = ObservationDelay(2)
     assert delay._reset(None, obs(3, 0))[K.ACTOR_PROPRIO][0, 0] == 0  # the reset observation itself
     seen = [float(delay._call(obs(3, t))[K.ACTOR_PROPRIO][0, 0]) for t in range(1, 7)]
-    assert seen == [0.0, 0.0, 1.0, 2.0, 3.0, 4.0]  # the reset value until 2 steps have passed
+    assert seen == [0.0, 0.0, 1.0, 2.0, 3.0, 4.0]  # the reset value until 2 steps have passed (a sensor part)
 
 
 def test_per_env_delays_and_partial_resets():
@@ -47,6 +47,14 @@ def test_per_env_delays_and_partial_resets():
     assert ((out[:4] == 100) | (out[:4] == 101)).all()  # the reset rows start over from their reset
 
 
+def test_the_last_action_is_not_late():
+    delay = ObservationDelay(1)
+    delay._reset(None, obs(2, 0))
+    out = delay._call(obs(2, 1))[K.ACTOR_PROPRIO]
+    sensors = 6 + 2 * K.NUM_ACTIONS
+    assert (out[:, :sensors] == 0).all() and (out[:, sensors:] == 1).all()
+
+
 def test_bad_range():
     with pytest.raises(ValueError, match="lo <= hi"):
         ObservationDelay((2, 1))
@@ -65,8 +73,9 @@ def test_the_stack_holds_it_only_when_asked_and_it_runs_in_an_env():
     td = env.reset()
     first = td[K.PROPRIO].clone()
     td = env.step(td.set("action", torch.zeros(2, 29)))["next"]
-    assert torch.equal(td[K.ACTOR_PROPRIO], first) and not torch.equal(td[K.PROPRIO], first)  # the critic's is current
+    n = 6 + 2 * K.NUM_ACTIONS
+    assert torch.equal(td[K.ACTOR_PROPRIO][:, :n], first[:, :n]) and not torch.equal(td[K.PROPRIO], first)  # the critic's is current
     second = td[K.PROPRIO].clone()
     td = env.step(td.set("action", torch.zeros(2, 29)))["next"]
-    assert torch.equal(td[K.ACTOR_PROPRIO], second)
+    assert torch.equal(td[K.ACTOR_PROPRIO][:, :n], second[:, :n])
     env.close()

@@ -4,7 +4,8 @@ On a robot the state estimate the policy reads is late by the sensor, bus and fi
 :class:`ObservationDelay` keeps the last ``hi + 1`` actor observations of each env and hands the
 policy the one ``d`` steps old, ``d`` drawn per env at each reset in ``[lo, hi]`` (one control
 step is 20 ms at 50 Hz). Until ``d`` steps have passed in an episode the policy reads the reset
-observation. It acts in place on the actor's noisy copy, after
+observation. Only the sensor readings are late: the last action (the policy's own output, the
+tail of ``proprio``) stays current. It acts in place on the actor's noisy copy, after
 :class:`~rgmt.transforms.ObservationNoise` and before the history, so the critic's ``proprio``
 stays current and exact.
 """
@@ -28,17 +29,21 @@ class ObservationDelay(SeededNoise, Transform):
     Args:
         steps: ``(lo, hi)`` control steps (``0 <= lo <= hi``), or one int for a fixed delay.
         key: the observation delayed in place (default ``"actor_proprio"``).
+        delayed: how many leading components are sensor readings, the part that is late (default:
+            gravity, angular velocity, joint positions and velocities of :mod:`rgmt.keys`'s
+            layout; the rest, the last action, stays current). None: all of it.
         reset_key: the partial-reset mask key in the reset input (``"_reset"``).
         seed: seed of the delay draws (see :class:`~rgmt.transforms.observation_noise.SeededNoise`).
     """
 
     def __init__(self, steps: int | tuple[int, int], *, key: NestedKey = K.ACTOR_PROPRIO,
-                 reset_key: NestedKey = "_reset", seed: int | None = None):
+                 delayed: int | None = 6 + 2 * K.NUM_ACTIONS, reset_key: NestedKey = "_reset", seed: int | None = None):
         lo, hi = (steps, steps) if isinstance(steps, int) else (int(steps[0]), int(steps[1]))
         if not 0 <= lo <= hi:
             raise ValueError(f"ObservationDelay needs 0 <= lo <= hi control steps, got {steps}")
         super().__init__(in_keys=[key], out_keys=[key])
         self.lo, self.hi = lo, hi
+        self.delayed = delayed
         self.reset_key = reset_key
         self.__dict__["_ring"] = None  # [N, hi + 1, D], newest first
         self.__dict__["_delay"] = None  # [N] long
@@ -78,8 +83,10 @@ class ObservationDelay(SeededNoise, Transform):
             return next_tensordict
         ring = torch.cat([obs[:, None], ring[:, :-1]], dim=1)
         self.__dict__["_ring"] = ring
-        delay = self.__dict__["_delay"]
-        next_tensordict.set(self.in_keys[0], ring[torch.arange(obs.shape[0], device=obs.device), delay])
+        late = ring[torch.arange(obs.shape[0], device=obs.device), self.__dict__["_delay"]]
+        if self.delayed is not None and self.delayed < obs.shape[-1]:
+            late = torch.cat([late[..., : self.delayed], obs[..., self.delayed :]], dim=-1)  # the last action: now
+        next_tensordict.set(self.in_keys[0], late)
         return next_tensordict
 
     def __repr__(self) -> str:
