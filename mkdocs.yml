@@ -76,7 +76,7 @@ nav:
       - The walking segment: results/walking.md
       - Walking across people (LAFAN1): results/walking-corpus.md
       - Released trackers (TWIST2): results/peers.md
-      - Noise sweeps and attention: results/robustness.md
+      - Robustness, noise sweeps and attention: results/robustness.md
       - Benchmarks: results/benchmarks.md
   - API reference:
       - api/index.md
