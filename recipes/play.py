@@ -117,9 +117,9 @@ def load_policy(args, library):
 
 
 def make_play_env(library, pol, seed: int = 0):
-    from rgmt.training.environment import evaluation_env_config, make_env
+    from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
 
-    return make_env(library, 1, evaluation_env_config(pol.env_config), pol.transforms_config, device="cpu", seed=seed)
+    return make_env(library, 1, evaluation_env_config(pol.env_config), nominal_transforms_config(pol.transforms_config), device="cpu", seed=seed)
 
 
 def clip_index(library, clip: str | None) -> int:

@@ -79,3 +79,14 @@ def test_the_stack_holds_it_only_when_asked_and_it_runs_in_an_env():
     td = env.step(td.set("action", torch.zeros(2, 29)))["next"]
     assert torch.equal(td[K.ACTOR_PROPRIO][:, :n], second[:, :n])
     env.close()
+
+
+def test_playback_and_evaluation_run_a_trained_delay_without_it():
+    from rgmt.training.environment import nominal_transforms_config
+
+    trained = TransformsConfig(observation_delay_steps=(0, 2))
+    trained.observation_noise.offset_level = 1.0
+    nominal = nominal_transforms_config(trained)
+    assert nominal.observation_delay_steps == (0, 0) and nominal.observation_noise.offset_level == 0.0
+    assert trained.observation_delay_steps == (0, 2)  # the policy's own config is left alone
+    assert not any(isinstance(t, ObservationDelay) for t in make_paper_transforms(config=nominal))

@@ -38,7 +38,7 @@ from rgmt.evaluation import metrics
 from rgmt.evaluation.policies import ZeroResidualPolicy
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
-from rgmt.training.environment import evaluation_env_config, make_env
+from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
 from rgmt.transforms import TransformsConfig
 
 __all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "summarise", "chosen_clips", "ZeroResidualPolicy"]
@@ -229,7 +229,7 @@ def evaluate(
     cfg = resolve_config(config, overrides, library, subsets)
     if cfg.perturbation is not None:
         cfg = cfg.perturbation.apply_evaluation(cfg)
-    tcfg = copy.deepcopy(transforms_config)
+    tcfg = nominal_transforms_config(transforms_config)  # then this evaluation's own perturbations
     if cfg.observation_noise_level is not None:
         tcfg.observation_noise.level = float(cfg.observation_noise_level)
     if cfg.command_noise_level is not None:

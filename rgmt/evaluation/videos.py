@@ -26,7 +26,7 @@ def worst_episodes(result: EvaluationResult, k: int) -> list[dict]:
 def record_worst(policy, library, env_config, transforms_config, result: EvaluationResult, out_dir, k: int = 3,
                  max_steps: int = 500, device: str = "cpu") -> list[Path]:
     """Render the ``k`` worst episodes (robot and reference ghost) to ``out_dir/<clip>_<start>.mp4``."""
-    from rgmt.training.environment import evaluation_env_config, make_env
+    from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
     from rgmt.viz.render import gl_available, gl_unavailable_reason, record_rollout
 
     if not gl_available():
@@ -34,7 +34,7 @@ def record_worst(policy, library, env_config, transforms_config, result: Evaluat
     out = Path(out_dir)
     paths = []
     for e in worst_episodes(result, k):
-        env = make_env(library, 1, evaluation_env_config(env_config), transforms_config, device=device, seed=e["seed"])
+        env = make_env(library, 1, evaluation_env_config(env_config), nominal_transforms_config(transforms_config), device=device, seed=e["seed"])
         start = {"reset_clip": e["clip_index"], "reset_frame": e["start"]}
         path = out / f"{e['clip'][:40]}_{e['start']:05d}.mp4"
         try:

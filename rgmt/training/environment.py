@@ -27,6 +27,16 @@ def make_env(
     return TransformedEnv(base, Compose(StepCounter(), *stack.transforms))
 
 
+def nominal_transforms_config(transforms_config: TransformsConfig) -> TransformsConfig:
+    """A copy without the perturbations a policy may have been trained with (observation latency,
+    per-episode sensor offsets): what evaluation, playback and videos run, unless a perturbation
+    is asked for (:mod:`rgmt.evaluation.perturbations`). Noise levels stay the training's."""
+    cfg = copy.deepcopy(transforms_config)
+    cfg.observation_delay_steps = (0, 0)
+    cfg.observation_noise.offset_level = 0.0
+    return cfg
+
+
 def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfig:
     """Deterministic tracking from the clip start: no start noise, pushes, randomisation or latency, and no
     early terminations (falls are measured with the paper's criterion instead); fall recovery may

@@ -33,7 +33,7 @@ from tensordict.nn import InteractionType, set_interaction_type
 
 from rgmt import keys as K
 from rgmt.modules.actor_critic import TrackingActorNet, actor_backbone, actor_net
-from rgmt.training.environment import evaluation_env_config, make_env
+from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
 from rgmt.transforms import CommandNoise, find_transform, seed_transforms
 
 __all__ = [
@@ -106,7 +106,7 @@ def _attention_net(actor) -> TrackingActorNet:
 
 def make_attention_env(library, env_config, transforms_config, device: str = "cpu", seed: int = 0):
     """One evaluation world on ``library``: the paper's transform stack, deterministic starts."""
-    return make_env(library, 1, evaluation_env_config(env_config), transforms_config, device=device, seed=seed)
+    return make_env(library, 1, evaluation_env_config(env_config), nominal_transforms_config(transforms_config), device=device, seed=seed)
 
 
 def _clip_index(library, clip: int | str) -> int:
