@@ -21,6 +21,12 @@ By default the robot and the controller are pinned to different CPUs (``--robot-
 ``--controller-cpus``), as a robot and its control computer are two machines; sharing the cores
 doubled the p99 here (docs/guides/robot.md). ``--realtime 10`` runs both under SCHED_FIFO (root).
 ``--hang`` keeps the robot in its gantry throughout, to time every step of a policy that falls.
+
+``--robot-model FILE`` runs the simulated robot on another MuJoCo model of the G1 (e.g. TWIST2's
+``g1_sim2sim_29dof.xml``: torque motors at 1 ms physics, so the motor drivers' PD law runs at
+physics rate); the in-process runner stays on the policy's own model, so the two are then a
+model-to-model comparison and the report says which model drove the robot (``details.robot``).
+A model whose joints or bodies do not match the policy's is refused before anything starts.
 """
 
 from __future__ import annotations
@@ -47,6 +53,31 @@ def export_reference(motions: list[str], path: Path) -> Path:
     return library.export_reference(0, path)
 
 
+def check_robot_model(path: str, body_names) -> None:
+    """The robot model drives the policy's 29 joints in its order and has the bodies it is scored on."""
+    import mujoco
+
+    from rgmt.deploy.mujoco_runner import _actuator_order
+    from rgmt.deploy.unitree import G1_MOTOR_JOINTS
+    from rgmt.errors import IncompatiblePolicyError
+
+    try:
+        model = mujoco.MjModel.from_xml_path(path)
+    except ValueError as err:
+        raise IncompatiblePolicyError(f"MuJoCo cannot load the robot model ({str(err).splitlines()[0]})", path,
+                                      "give a MuJoCo XML of the 29-DoF G1") from None
+    try:
+        _actuator_order(model, list(G1_MOTOR_JOINTS))
+    except ValueError as err:
+        raise IncompatiblePolicyError(f"the robot model does not fit the policy: {err}", path,
+                                      "give a model of the 29-DoF G1 with one actuator per joint, joints in the G1's order") from None
+    bodies = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody)}
+    missing = [b for b in body_names if b not in bodies]
+    if missing:
+        raise IncompatiblePolicyError(f"the robot model lacks the bodies the tracking is scored on: {', '.join(missing[:4])}",
+                                      path, "give a model with the G1's link names (Unitree's)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--onnx", required=True)
@@ -70,9 +101,13 @@ def main(argv=None) -> int:
                    help="s between the simulated robot's reads of the incoming command: how exactly arrivals are timed")
     p.add_argument("--controller-arg", action="append", default=[], metavar="ARG",
                    help="pass ARG on to the controller (python -m rgmt.deploy.controller --help), e.g. --controller-arg=--no-warm-up")
+    p.add_argument("--robot-model", default=None, metavar="XML",
+                   help="the simulated robot's MuJoCo model (default: the policy's own, as exported)")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     require_file(args.onnx, "ONNX policy")
+    if args.robot_model:
+        require_file(args.robot_model, "robot model")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if len(args.motions) == 1 and args.motions[0].endswith(".npz"):
@@ -88,6 +123,10 @@ def main(argv=None) -> int:
 
     xml = Path(args.onnx).with_name(meta.model_file)
     model = mujoco.MjModel.from_xml_path(str(xml if xml.is_file() else default_model_path()))
+    robot_model = None
+    if args.robot_model:
+        robot_model = str(Path(args.robot_model).resolve())
+        check_robot_model(robot_model, ref.body_names)
     inproc = run_clip(tracker, ref, model, steps=steps)
     print(f"in-process: success {inproc.success}, E_MPJPE {inproc.mpjpe_mm:.1f} mm ({steps} steps)", flush=True)
 
@@ -100,6 +139,8 @@ def main(argv=None) -> int:
     robot_cpus, controller_cpus = resolve_cpus(args.robot_cpus, args.controller_cpus)
     rt = ["--realtime", str(args.realtime)]
     robot_args += rt + ["--poll", str(args.robot_poll)] + (["--cpus", robot_cpus] if robot_cpus else [])
+    if robot_model:
+        robot_args += ["--model", robot_model]
     controller_args = rt + (["--cpus", controller_cpus] if controller_cpus else []) + list(args.controller_arg)
     run = run_over_dds(args.onnx, ref_path, out, interface=args.interface, seconds=args.ramp + steps * meta.control_dt + 0.3,
                        ramp_s=args.ramp, robot_args=robot_args, controller_args=controller_args)
@@ -116,14 +157,17 @@ def main(argv=None) -> int:
         "commands_received": run["robot"].get("commands_received"),
         "safety_events": run["controller"]["safety_events"],
         "in_process": {"success": inproc.success, "mpjpe_mm": inproc.mpjpe_mm, "fell_at_step": inproc.fell_at_step},
-        "checks": {"mpjpe_within_tolerance": None if args.hang else bool(abs(dds["mpjpe_mm"] - inproc.mpjpe_mm) <= tol),
-                   "mpjpe_tolerance_mm": tol, "same_success": None if args.hang else bool(dds["success"] == inproc.success),
+        # on another robot model the in-process run is a different robot: the comparisons are not checks then
+        "checks": {"mpjpe_within_tolerance": None if args.hang or robot_model else bool(abs(dds["mpjpe_mm"] - inproc.mpjpe_mm) <= tol),
+                   "mpjpe_tolerance_mm": tol,
+                   "same_success": None if args.hang or robot_model else bool(dds["success"] == inproc.success),
                    "latency_p99_le_5ms": bool(lat["p99"] is not None and lat["p99"] <= 5.0)},
         "details": {"clip": ref.name, "steps": steps, "tracked_steps": dds["tracked_steps"], "fell_at_step": dds["fell_at_step"],
                     "mpkpe_mm": dds["mpkpe_mm"], "in_process_mpkpe_mm": inproc.mpkpe_mm, "ramp_s": args.ramp,
                     "start": "hung in the gantry for the whole run" if args.hang else
                              "at rest, released at the first command" if args.physical_start else
                              "gantry through the ramp, released with the reference's first-frame velocities",
+                    "robot_model": robot_model or "rgmt's G1 (rgmt/robot/assets/scene_g1.xml)",
                     "interface": args.interface, "robot": run["robot"], "controller_exit": run["controller"]["exit_reason"],
                     "scheduling": run["controller"].get("scheduling"), "robot_cpus": robot_cpus,
                     "controller_cpus": controller_cpus, "robot_poll_s": args.robot_poll,

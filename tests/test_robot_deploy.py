@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -348,6 +349,61 @@ def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
     parts = res["latency_parts_ms"]  # the three legs of a command's way are each positive and add up to the total
     assert set(parts) == {"publish_to_read", "read_to_sent", "sent_to_arrival"} and all(p["p50"] > 0 for p in parts.values())
     assert sum(p["p50"] for p in parts.values()) == pytest.approx(res["latency_ms"]["p50"], rel=0.5)
+
+
+TWIST2_MODEL = Path(__file__).resolve().parents[2] / "shared" / "peers" / "twist2" / "g1_sim2sim_29dof.xml"
+
+
+def test_motor_effort_reads_each_models_own_limits():
+    from rgmt.deploy.mujoco_runner import _actuator_order
+    from rgmt.deploy.sim_robot import motor_effort
+
+    ours = mujoco.MjModel.from_xml_path(str(default_model_path()))
+    act = _actuator_order(ours, list(G1_MOTOR_JOINTS))
+    np.testing.assert_allclose(motor_effort(ours, act), ours.actuator_forcerange[act, 1])
+    if not TWIST2_MODEL.is_file():
+        pytest.skip(f"TWIST2's model not available: {TWIST2_MODEL}")
+    theirs = mujoco.MjModel.from_xml_path(str(TWIST2_MODEL))  # torque motors, limits on the joints
+    act = _actuator_order(theirs, list(G1_MOTOR_JOINTS))
+    effort = motor_effort(theirs, act)
+    assert effort[0] == 88.0 and effort[3] == 139.0 and np.isfinite(effort).all() and (effort > 0).all()
+
+
+def test_sim2sim_refuses_a_robot_model_that_does_not_fit(tmp_path):
+    from rgmt.errors import IncompatiblePolicyError
+    from tests.scripts import RECIPES, load_script
+
+    sim2sim = load_script(RECIPES / "sim2sim.py", "rgmt_recipe_sim2sim")
+    xml = tmp_path / "arm.xml"
+    xml.write_text('<mujoco><worldbody><body name="pelvis"><freejoint/><geom size="0.1"/>'
+                   '<body name="b"><joint name="left_hip_pitch_joint"/><geom size="0.05"/></body></body></worldbody>'
+                   '<actuator><motor joint="left_hip_pitch_joint"/></actuator></mujoco>')
+    with pytest.raises(IncompatiblePolicyError, match="does not fit the policy"):
+        sim2sim.check_robot_model(str(xml), ["pelvis"])
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body")
+    with pytest.raises(IncompatiblePolicyError, match="cannot load"):
+        sim2sim.check_robot_model(str(tmp_path / "broken.xml"), ["pelvis"])
+    if TWIST2_MODEL.is_file():
+        sim2sim.check_robot_model(str(TWIST2_MODEL), list(g1.BODY_NAMES))  # fits: no error
+
+
+@dds
+def test_the_simulated_robot_runs_a_torque_motor_model_with_pd_at_physics_rate(bundle, tmp_path):
+    """TWIST2's MJCF (torque motors, 1 ms physics) behind DDS: the drivers' PD law runs in the robot."""
+    from rgmt.deploy.sim2sim import run_over_dds
+    from rgmt.deploy.sim_robot import analyze
+
+    if not TWIST2_MODEL.is_file():
+        pytest.skip(f"TWIST2's model not available: {TWIST2_MODEL}")
+    onnx, ref_path = bundle
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5, robot_args=["--model", str(TWIST2_MODEL)],
+                       controller_args=["--max-tilt", "180", "--joint-limit-margin", "3.0"])
+    assert run["controller_rc"] == 0 and run["controller"] is not None, run["controller_stderr"]
+    robot = run["robot"]
+    assert robot["pd"] == "torque motors, PD at physics rate" and robot["physics_dt"] == 0.001
+    assert robot["model"] == str(TWIST2_MODEL) and robot["commands_received"] >= 40
+    res = analyze(run["controller"], run["robot_log"], load_reference(ref_path), read_metadata(onnx))
+    assert res["tracked_steps"] > 5 and np.isfinite(res["mpjpe_mm"])
 
 
 FAULTS = {  # fault -> (expected reason, allowed time to damping in ms, extra controller args)

@@ -8,7 +8,9 @@ on each motor, the PD law of the last received ``LowCmd`` as the G1's motor driv
     tau = clip(kp (q_target - q) + kd (dq_target - dq) + tau_ff, ±effort_limit)
 
 (MuJoCo's position actuators with the command's gains, so the integrator treats the damping
-exactly as the in-process runner's actuators), and publishes ``LowState`` (pelvis IMU
+exactly as the in-process runner's actuators; on a model whose actuators are torque motors, such
+as TWIST2's ``g1_sim2sim_29dof.xml`` at 1 ms physics, the law is computed here before every
+physics step and sent as the motors' torques, as the robot's motor drivers do), and publishes ``LowState`` (pelvis IMU
 quaternion, gyro, accelerometer, rpy; joint q, dq, tau_est) at ``--state-hz`` (500 Hz, the G1's
 rate; between two physics steps the content repeats and only the stamp changes). Until the first
 command arrives the pelvis is held where it starts (a gantry; ``--gantry-s`` keeps it longer,
@@ -63,6 +65,21 @@ class Fault:
         return fault
 
 
+def motor_effort(model: mujoco.MjModel, act: np.ndarray) -> np.ndarray:
+    """Each motor's torque limit: the actuator's force range, else its joint's actuator force range
+    (TWIST2's model), else its control range; infinite when none is set."""
+    out = np.full(len(act), np.inf)
+    for i, a in enumerate(act):
+        j = int(model.actuator_trnid[a, 0])
+        if model.actuator_forcelimited[a]:
+            out[i] = model.actuator_forcerange[a, 1]
+        elif model.jnt_actfrclimited[j]:
+            out[i] = model.jnt_actfrcrange[j, 1]
+        elif model.actuator_ctrllimited[a]:
+            out[i] = model.actuator_ctrlrange[a, 1] * abs(model.actuator_gear[a, 0])
+    return out
+
+
 class SimulatedG1:
     def __init__(self, interface: str = "lo", model_path: str | Path | None = None, start=None, start_frame: int = 0,
                  state_hz: float = 500.0, faults=(), gantry_s: float | None = 0.0, poll_s: float = 0.0005,
@@ -72,12 +89,17 @@ class SimulatedG1:
         self.model = mujoco.MjModel.from_xml_path(str(model_path or default_model_path()))
         self.data = mujoco.MjData(self.model)
         m = self.model
+        self.model_path = str(model_path or default_model_path())
         self.act = _actuator_order(m, list(G1_MOTOR_JOINTS))  # actuator of motor i
         self.qadr = 7 + np.arange(NUM_MOTORS)
-        self.effort = m.actuator_forcerange[self.act, 1].copy()
+        # torque motors (no bias, fixed gain): the PD law runs here at physics rate; else position servos
+        self.torque_motors = bool(np.all(m.actuator_biastype[self.act] == mujoco.mjtBias.mjBIAS_NONE))
+        self.effort = motor_effort(m, self.act)
+        self._command = None  # (kp, kd, q_target, dq_target, tau_ff) of torque motors; None: passive
         # zero command until one arrives: motors passive (as a G1 in debug mode)
-        m.actuator_gainprm[self.act, 0] = 0.0
-        m.actuator_biasprm[self.act, :3] = 0.0
+        if not self.torque_motors:
+            m.actuator_gainprm[self.act, 0] = 0.0
+            m.actuator_biasprm[self.act, :3] = 0.0
         d = self.data
         self.release_qvel = None
         if start is not None:
@@ -105,11 +127,23 @@ class SimulatedG1:
         m, a = self.model, self.act
         kp, kd = np.asarray(cmd.kp, dtype=np.float64), np.asarray(cmd.kd, dtype=np.float64)
         q_t, dq_t, tau = (np.asarray(x, dtype=np.float64) for x in (cmd.q_target, cmd.dq_target, cmd.tau_ff))
+        if self.torque_motors:
+            self._command = (kp, kd, q_t, dq_t, tau)
+            return
         m.actuator_gainprm[a, 0] = kp
         m.actuator_biasprm[a, 0] = kd * dq_t + tau
         m.actuator_biasprm[a, 1] = -kp
         m.actuator_biasprm[a, 2] = -kd
         self.data.ctrl[a] = q_t
+
+    def motor_torques(self) -> np.ndarray:
+        """Torque motors: the drivers' PD law on the current state, clipped to the effort limits."""
+        if self._command is None:
+            return np.zeros(NUM_MOTORS)
+        kp, kd, q_t, dq_t, tau = self._command
+        d = self.data
+        q, dq = d.qpos[self.qadr], d.qvel[6 + np.arange(NUM_MOTORS)]
+        return np.clip(kp * (q_t - q) + kd * (dq_t - dq) + tau, -self.effort, self.effort)
 
     def _publish(self, seq: int, frozen: dict, nan_motor, stop: bool) -> float | None:
         """Publish the current state; the time of the publish call (None when stopped)."""
@@ -188,6 +222,8 @@ class SimulatedG1:
                         released = True
                         if self.release_qvel is not None:
                             d.qvel[:] = self.release_qvel
+                    if self.torque_motors:
+                        d.ctrl[self.act] = self.motor_torques() / m.actuator_gear[self.act, 0]
                     mujoco.mj_step(m, d)
                     step += 1
                     body_pos.append(d.xpos.astype(np.float32))
@@ -213,7 +249,9 @@ class SimulatedG1:
             pass
         finally:
             signal.signal(signal.SIGTERM, prev)
-        summary = {"physics_steps": step, "publications": seq, "commands_received": len(arrivals), "overruns": overruns,
+        summary = {"model": self.model_path, "physics_dt": float(dt),
+                   "pd": "torque motors, PD at physics rate" if self.torque_motors else "MuJoCo position servos",
+                   "physics_steps": step, "publications": seq, "commands_received": len(arrivals), "overruns": overruns,
                    "seconds": time.monotonic() - t0, "first_command_s": None if first_cmd is None else first_cmd - t0}
         if log_path:
             Path(log_path).parent.mkdir(parents=True, exist_ok=True)
