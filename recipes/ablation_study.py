@@ -92,8 +92,13 @@ def equal_hours(curves: dict[str, list[dict]]) -> float:
     return min(max(r["train_hours"] for r in c) for c in curves.values())
 
 
+def reached_within(train_hours: float, hours: float) -> bool:
+    """A checkpoint counts at equal hours when its run had trained no longer than ``hours`` (float slack)."""
+    return train_hours <= hours * (1 + 1e-6)
+
+
 def within_hours(curve: list[dict], hours: float) -> list[dict]:
-    return [r for r in curve if r["train_hours"] <= hours * (1 + 1e-6)]
+    return [r for r in curve if reached_within(r["train_hours"], hours)]
 
 
 def train_step(root: Path, recipe: str, args, extra: list[str]) -> Step | None:
@@ -165,7 +170,7 @@ def write_equal_hours_curves(root: Path, recipes, hours: float) -> None:
         src = root / recipe / "validation" / "curve.csv"
         with src.open() as f:
             reader = csv.DictReader(f)
-            rows = [r for r in reader if float(r["train_hours"]) <= hours * (1 + 1e-6)]
+            rows = [r for r in reader if reached_within(float(r["train_hours"]), hours)]
             fields = reader.fieldnames
         with (src.parent / "curve_equal_hours.csv").open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields)

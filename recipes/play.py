@@ -67,12 +67,8 @@ class ViewerScene:
             self._add_ghost(user_scn)
 
     def _add_ghost(self, scn: mujoco.MjvScene) -> None:
-        c = self.controller
-        ref = c.library.get(c.base.clip[:1], c.base.frame[:1], keys=("root_pos", "root_quat", "joint_pos")).to("cpu")
         d = self._ghost_data
-        d.qpos[:3] = ref["root_pos"][0].double().numpy()
-        d.qpos[3:7] = ref["root_quat"][0].double().numpy()
-        d.qpos[7:] = ref["joint_pos"][0].double().numpy()
+        d.qpos[:] = self.controller.reference_qpos()
         mujoco.mj_kinematics(self.model, d)
         start = scn.ngeom
         mujoco.mjv_addGeoms(self.model, d, self._option, self._perturb, mujoco.mjtCatBit.mjCAT_DYNAMIC.value, scn)

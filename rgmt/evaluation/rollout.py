@@ -229,13 +229,11 @@ def evaluate(
     cfg = resolve_config(config, overrides, library, subsets)
     if cfg.perturbation is not None:
         cfg = cfg.perturbation.apply_evaluation(cfg)
-    tcfg = nominal_transforms_config(transforms_config)  # then this evaluation's own perturbations
+    tcfg = nominal_transforms_config(transforms_config, cfg.observation_delay_steps, cfg.sensor_offset_level)
     if cfg.observation_noise_level is not None:
         tcfg.observation_noise.level = float(cfg.observation_noise_level)
     if cfg.command_noise_level is not None:
         tcfg.command_noise.level = float(cfg.command_noise_level)
-    tcfg.observation_noise.offset_level = float(cfg.sensor_offset_level)
-    tcfg.observation_delay_steps = (int(cfg.observation_delay_steps),) * 2
     tcfg.seed = None  # make_env seeds the noise from each seed
     env_cfg = evaluation_env_config(env_config)
     if cfg.perturbation is not None:

@@ -27,13 +27,14 @@ def make_env(
     return TransformedEnv(base, Compose(StepCounter(), *stack.transforms))
 
 
-def nominal_transforms_config(transforms_config: TransformsConfig) -> TransformsConfig:
+def nominal_transforms_config(transforms_config: TransformsConfig, observation_delay_steps: int = 0,
+                              sensor_offset_level: float = 0.0) -> TransformsConfig:
     """A copy without the perturbations a policy may have been trained with (observation latency,
-    per-episode sensor offsets): what evaluation, playback and videos run, unless a perturbation
-    is asked for (:mod:`rgmt.evaluation.perturbations`). Noise levels stay the training's."""
+    per-episode sensor offsets), or with exactly the ones asked for: what evaluation, playback and
+    videos run (:mod:`rgmt.evaluation.perturbations`). Noise levels stay the training's."""
     cfg = copy.deepcopy(transforms_config)
-    cfg.observation_delay_steps = (0, 0)
-    cfg.observation_noise.offset_level = 0.0
+    cfg.observation_delay_steps = (int(observation_delay_steps),) * 2
+    cfg.observation_noise.offset_level = float(sensor_offset_level)
     return cfg
 
 

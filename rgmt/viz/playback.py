@@ -11,6 +11,7 @@ from __future__ import annotations
 import queue
 from collections import deque
 
+import numpy as np
 import torch
 from tensordict.nn import InteractionType, set_interaction_type
 
@@ -104,6 +105,11 @@ class PlayController:
             self.ghost = not self.ghost
 
     # ------------------------------------------------------------------ stepping
+    def reference_qpos(self) -> np.ndarray:
+        """The reference state at the current frame as a MuJoCo ``qpos`` (root pose, joints): the ghost."""
+        ref = self.library.get(self.base.clip[:1], self.base.frame[:1], keys=("root_pos", "root_quat", "joint_pos")).to("cpu")
+        return np.concatenate([ref[k][0].double().numpy() for k in ("root_pos", "root_quat", "joint_pos")])
+
     def _tracking_error(self) -> float:
         pos = self.base.sim.state.body_pos_w[:1, self._model_bodies.to(self.base.sim.state.body_pos_w.device)].cpu()
         ref = self.library.get(self.base.clip[:1], self.base.frame[:1], keys=("body_pos_w",))["body_pos_w"].cpu()

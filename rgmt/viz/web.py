@@ -172,10 +172,7 @@ class WebViewer:
         """Send the current robot and reference poses, and the readouts, to every page."""
         c = self.controller
         robot = self._robot_pose.pose(c.base.sim.world_data(0).qpos)
-        ref = c.library.get(c.base.clip[:1], c.base.frame[:1], keys=("root_pos", "root_quat", "joint_pos")).to("cpu")
-        qpos = np.concatenate([ref["root_pos"][0].double().numpy(), ref["root_quat"][0].double().numpy(),
-                               ref["joint_pos"][0].double().numpy()])
-        ghost = self._ghost_pose.pose(qpos)
+        ghost = self._ghost_pose.pose(c.reference_qpos()) if c.ghost else None
         with self.server.atomic():
             for g in self.geoms:
                 self.robot[g].position = robot.geom_xpos[g]
