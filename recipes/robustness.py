@@ -1,21 +1,31 @@
 """Robustness of trackers: the evaluator's protocol under named perturbations, one family at a time.
 
-    python recipes/robustness.py --checkpoint pretrained/g1_walk_lafan1/policy.pt --zero-policy \\
+    python recipes/robustness.py --checkpoint pretrained/g1_walk_lafan1/policy.pt --peer twist2 --zero-policy \\
         --motions recipes/splits/lafan1_walk.json:validation --out robust/
     python recipes/robustness.py --checkpoint CKPT --motions walks/ --perturb push,friction --level all --out robust/
     python recipes/robustness.py --checkpoint CKPT --motions walks/ --quick --out robust_quick/   # deploy levels, 1 seed
 
 Each policy is evaluated nominally and under every ``--perturb`` family (default all; levels and
 ranges: ``rgmt.evaluation.perturbations``) at its ``deploy`` level, or at all its levels with
-``--level all``, on the same segments and seeds as ``recipes/evaluate.py``. Writes
-``DIR/robustness.json``: ``{"meta": {...}, "policies": {NAME: {"nominal": AGG, "families":
-{FAMILY: {LEVEL: AGG}}}}}`` with ``AGG`` the evaluator's aggregate (success, survival, mpjpe_mm,
-...); ``DIR/table.txt`` (success and E_MPJPE per policy, family and level) and
-``DIR/robustness.png`` (success against level, a panel per family, a line per policy).
+``--level all``, on the same segments and seeds as ``recipes/evaluate.py``. rgmt's policies
+(``--checkpoint``, ``--onnx``, ``--zero-policy``) run in rgmt's env; a released peer
+(``--peer twist2``) in its own simulation, the perturbation acting on its model and state the
+same way (``rgmt.evaluation.peers.conditions``).
 
-Runs rgmt's policies (``--checkpoint``, ``--onnx``, ``--zero-policy``). Not yet here: released
-peers (TWIST2) under the physical families, another robot model, and the push-fall-get-up
-protocol.
+``topple`` (in the default families) is the push-fall-get-up test (``rgmt.evaluation.topple``):
+one lateral kick of ``--topple-push`` m/s at 2 s, then whether the robot fell, got up within 5 s
+and resumed tracking. ``--topple-push auto`` (default) calibrates it: the smallest speed of
+``topple.LADDER`` that topples the first policy given in 80 % of its episodes (2 segments per
+clip, the first seed), then the same speed for every policy.
+
+Writes ``DIR/robustness.json``: ``{"meta": {...}, "policies": {NAME: {"nominal": AGG, "families":
+{FAMILY: {LEVEL: AGG}}, "topple": {...}}}}`` with ``AGG`` the evaluator's aggregate (success,
+survival, mpjpe_mm, ...); ``DIR/table.txt`` (success and E_MPJPE per policy, family and level,
+and the topple outcomes) and ``DIR/robustness.png`` (success against level, a panel per family,
+a line per policy).
+
+Another model of the G1 is run through ``recipes/sim2sim.py --robot-model`` (rgmt's policies on
+TWIST2's model) and ``--twist2.model_file`` (TWIST2 on another model).
 """
 
 from __future__ import annotations
@@ -26,24 +36,84 @@ import sys
 import time
 from pathlib import Path
 
+from dataclasses import replace
+
 from rgmt.envs.tracking_env import make_library
 from rgmt.errors import FlagValueError, require_file, run_main
 from rgmt.evaluation import EvaluationConfig, evaluate
+from rgmt.evaluation.peers import add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.perturbations import DEPLOY, FAMILIES, family_levels, perturbation
 from rgmt.evaluation.policies import resolve_policies
+from rgmt.evaluation.topple import LADDER, ToppleConfig, calibrate, topple_peer, topple_policy
+
+TOPPLE, MODEL = "topple", "model"
 
 
 def parse_families(text: str | None) -> list[str]:
-    names = list(FAMILIES) if not text else [f.strip() for f in text.split(",") if f.strip()]
-    unknown = [f for f in names if f not in FAMILIES]
+    known = list(FAMILIES) + [MODEL, TOPPLE]
+    names = known if not text else [f.strip() for f in text.split(",") if f.strip()]
+    unknown = [f for f in names if f not in known]
     if unknown:
         raise FlagValueError(f"--perturb names {', '.join(unknown)}", "on the command line",
-                             f"give families from: {', '.join(FAMILIES)}")
+                             f"give families from: {', '.join(known)}")
     return names
 
 
+def parse_push(text: str) -> float | None:
+    """``--topple-push``: None for ``auto``, else a positive speed."""
+    if text == "auto":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v > 0:
+        raise FlagValueError(f"--topple-push is {text!r}", "on the command line", "give auto or a speed in m/s > 0")
+    return v
+
+
+class Tracker:
+    """One policy under test, rgmt's or a peer's: its nominal/perturbed aggregate, its topple test,
+    and its aggregate on the other model (None: it has no way onto one)."""
+
+    def __init__(self, name: str, evaluate_fn, topple_fn, other_model_fn=None):
+        self.name, self.evaluate, self.topple, self.other_model = name, evaluate_fn, topple_fn, other_model_fn
+
+
+def _onnx_of(path: str) -> str | None:
+    """The ONNX export beside a checkpoint (a release folder has policy.pt and policy.onnx), or the path itself."""
+    p = Path(path)
+    onnx = p if p.suffix == ".onnx" else p.with_suffix(".onnx")
+    return str(onnx) if onnx.is_file() else None
+
+
+def trackers(policies, sources, peers, library, device, robot_model: str | None, peer_model: str | None) -> list[Tracker]:
+    """``sources[i]``: the file policy ``i`` came from (None for the zero-residual policy)."""
+    from rgmt.evaluation.peers.rgmt_onnx import RgmtOnnxPeer
+
+    out = []
+    for pol, source in zip(policies, sources):
+        onnx = _onnx_of(source) if source else None
+        other = (lambda cfg, onnx=onnx: evaluate_peer(RgmtOnnxPeer(onnx, robot_model, library), library, cfg).aggregate) if onnx and robot_model else None
+        out.append(Tracker(
+            pol.name,
+            lambda cfg, pol=pol: evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device).aggregate,
+            lambda tc, pol=pol: topple_policy(pol.policy, library, pol.env_config, pol.transforms_config, tc, device=device),
+            other))
+    for put in peers:
+        cfg = getattr(put.peer, "config", None)
+        other = None
+        if peer_model and cfg is not None and hasattr(cfg, "model_file"):
+            def other(ecfg, put=put, cfg=cfg):
+                moved = type(put.peer)(put.peer.source, replace(cfg, model_file=str(Path(peer_model).resolve())))
+                return evaluate_peer(moved, library, ecfg).aggregate
+        out.append(Tracker(put.name, lambda ecfg, p=put.peer: evaluate_peer(p, library, ecfg).aggregate,
+                           lambda tc, p=put.peer: topple_peer(p, library, tc), other))
+    return out
+
+
 def table(doc: dict) -> str:
-    """Success / E_MPJPE per policy, family and level (text)."""
+    """Success / E_MPJPE per policy, family and level, and the topple outcomes (text)."""
     lines = []
     for name, r in doc["policies"].items():
         n = r["nominal"]
@@ -51,30 +121,54 @@ def table(doc: dict) -> str:
         for family, levels in r["families"].items():
             for level, agg in levels.items():
                 lines.append(f"  {family:<16} {level:<12} {100 * agg['success']:>6.1f} %  {agg['mpjpe_mm']:>6.1f} mm")
+        t = r.get("topple")
+        if t:
+            lines.append(f"  {'topple':<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % of {t['pushed']}, "
+                         f"got up {100 * t['recovered']:.0f} % of those (in {t['time_to_recover_s']:.2f} s), "
+                         f"resumed E_MPJPE {t['resumed_mpjpe_mm']:.1f} mm; fell before the push {100 * t['fell_before_push']:.0f} %")
         lines.append("")
     return "\n".join(lines)
 
 
-def plot(doc: dict, path: Path) -> Path:
+def plot(doc: dict, path: Path) -> Path | None:
+    """Success against level, a panel per family and a line per policy; a last panel with the
+    topple outcomes (None when there is nothing to draw)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    families = list(next(iter(doc["policies"].values()))["families"])
-    cols = min(4, len(families))
-    rows = -(-len(families) // cols)
+    policies = doc["policies"]
+    families = list(dict.fromkeys(f for r in policies.values() for f in r["families"]))
+    toppled = {n: r["topple"] for n, r in policies.items() if r.get("topple")}
+    panels = len(families) + bool(toppled)
+    if not panels:
+        return None
+    cols = min(4, panels)
+    rows = -(-panels // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False)
+    colors = {name: f"C{i}" for i, name in enumerate(policies)}
     for ax, family in zip(axes.flat, families):
-        for name, r in doc["policies"].items():
+        for name, r in policies.items():
+            if family not in r["families"]:
+                continue
             levels = list(r["families"][family])
-            ax.plot(range(len(levels)), [100 * r["families"][family][lv]["success"] for lv in levels], marker="o", label=name)
-            ax.axhline(100 * r["nominal"]["success"], ls=":", lw=0.8, color=ax.lines[-1].get_color())
+            ax.plot(range(len(levels)), [100 * r["families"][family][lv]["success"] for lv in levels], marker="o", label=name,
+                    color=colors[name])
+            ax.axhline(100 * r["nominal"]["success"], ls=":", lw=0.8, color=colors[name])
             ax.set_xticks(range(len(levels)), levels, fontsize=7)
         ax.set_title(family, fontsize=9)
         ax.set_ylim(-5, 105)
         ax.set_ylabel("success (%)", fontsize=8)
-    for ax in list(axes.flat)[len(families):]:
+    if toppled:
+        ax = axes.flat[len(families)]
+        for k, (name, t) in enumerate(toppled.items()):
+            vals = [100 * t["fell"], 100 * (t["recovered"] if t["recovered"] == t["recovered"] else 0.0)]
+            ax.bar([k * 3, k * 3 + 1], vals, color=colors[name], label=name)
+        ax.set_xticks([k * 3 + d for k in range(len(toppled)) for d in (0, 1)], ["fell", "got up"] * len(toppled), fontsize=7)
+        ax.set_title(f"topple ({next(iter(toppled.values()))['push_speed_mps']:g} m/s kick): share of pushed / of falls", fontsize=8)
+        ax.set_ylim(0, 105)
+    for ax in list(axes.flat)[panels:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     fig.suptitle("success under each perturbation (dotted: nominal)", fontsize=10)
@@ -91,7 +185,7 @@ def main(argv=None) -> int:
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true", help="also the zero-residual policy (a = 0)")
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motions (default: the bundled clips)")
-    p.add_argument("--perturb", default=None, metavar="FAMILY[,FAMILY]", help=f"families (default all: {','.join(FAMILIES)})")
+    p.add_argument("--perturb", default=None, metavar="FAMILY[,FAMILY]", help=f"families (default all: {','.join(FAMILIES)},topple)")
     p.add_argument("--level", choices=(DEPLOY, "all"), default=DEPLOY, help="the deploy level only, or every level")
     p.add_argument("--quick", action="store_true", help="deploy levels, one seed")
     p.add_argument("--seeds", type=int, default=2)
@@ -99,10 +193,18 @@ def main(argv=None) -> int:
     p.add_argument("--segment-s", type=float, default=10.0)
     p.add_argument("--max-segments-per-clip", type=int, default=None)
     p.add_argument("--max-envs", type=int, default=256)
+    p.add_argument("--topple-push", default="auto", metavar="auto|M/S",
+                   help=f"lateral kick of the topple test; auto: calibrated on the first policy over {LADDER} m/s")
+    p.add_argument("--robot-model", default=None, metavar="XML",
+                   help="the other model of the G1 rgmt's policies run on in the model family (their ONNX export: --onnx, or "
+                        "policy.onnx beside a --checkpoint); default: TWIST2's, from its peer folder")
+    p.add_argument("--peer-robot-model", default=None, metavar="XML", help="the model peers run on in the model family (default: rgmt's)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True)
+    add_peer_arguments(p)
     args = p.parse_args(argv)
     families = parse_families(args.perturb)
+    push = parse_push(args.topple_push)
     if args.quick:
         args.level, args.seeds = DEPLOY, 1
     if args.seeds < 1:
@@ -111,28 +213,70 @@ def main(argv=None) -> int:
         require_file(path, "checkpoint")
     for path in args.onnx:
         require_file(path, "ONNX policy")
+    peers = peers_from_args(args)
     library = make_library(args.motions, args.device)
-    policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy or not (args.checkpoint or args.onnx),
+    policies = resolve_policies(args.checkpoint, args.onnx, args.zero_policy or not (args.checkpoint or args.onnx or peers),
                                 device=args.device, library=library)
-    base = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
-                            max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip)
-    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(base.seeds), "segment_s": args.segment_s,
+    robot_model = peer_model = None
+    if MODEL in families:
+        from rgmt.evaluation.peers import Twist2Config, default_peer_dir
+        from rgmt.robot import g1
+
+        robot_model = args.robot_model or str(default_peer_dir("twist2") / Twist2Config.model_file)
+        require_file(robot_model, "robot model (--robot-model)")
+        peer_model = args.peer_robot_model or str(g1.default_model_path())
+        require_file(peer_model, "robot model (--peer-robot-model)")
+    sources = list(args.checkpoint) + list(args.onnx) + [None] * (len(policies) - len(args.checkpoint) - len(args.onnx))
+    units = trackers(policies, sources, peers, library, args.device, robot_model, peer_model)
+    seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
+    base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip)
+    physical = [f for f in families if f not in (TOPPLE, MODEL)]
+    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s,
                     "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in family_levels(f)}
-                                                      for f in families}},
+                                                      for f in physical}},
            "policies": {}}
+    if MODEL in families:
+        doc["meta"]["families"][MODEL] = {DEPLOY: f"rgmt's policies on {robot_model} (ONNX export, PD at its physics step); "
+                                                  f"peers on {peer_model}"}
     t0 = time.perf_counter()
-    for pol in policies:
-        run = lambda cfg: evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=args.device).aggregate  # noqa: E731
-        entry = {"nominal": run(base), "families": {}}
-        print(f"{pol.name}: nominal {100 * entry['nominal']['success']:.1f} %", flush=True)
-        for family in families:
+    topple_cfg = None
+    if TOPPLE in families:
+        topple_cfg = ToppleConfig(seeds=seeds, segment_s=args.segment_s, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip)
+        meta = {"push_at_s": topple_cfg.push_at_s, "get_up_within_s": topple_cfg.get_up_within_s, "stay_up_s": topple_cfg.stay_up_s,
+                "resumed_s": topple_cfg.resumed_s, "upright_tilt_rad": topple_cfg.upright_tilt_rad}
+        if push is None:
+            probe = replace(topple_cfg, seeds=seeds[:1], max_segments_per_clip=2)
+            push, tried = calibrate(lambda v: units[0].topple(replace(probe, push_speed=v)))
+            print(f"topple push calibrated on {units[0].name}: fall share at each speed {tried}", flush=True)
+            if push is None:
+                push = LADDER[-1]
+                print(f"  no speed toppled 80 %; using the largest, {push:g} m/s", flush=True)
+            meta.update(calibrated_on=units[0].name, calibration_fell=tried)
+        topple_cfg = replace(topple_cfg, push_speed=push)
+        doc["meta"]["topple"] = {**meta, "push_speed_mps": push}
+    for unit in units:
+        entry = {"nominal": unit.evaluate(base), "families": {}}
+        print(f"{unit.name}: nominal {100 * entry['nominal']['success']:.1f} %", flush=True)
+        for family in physical:
             levels = family_levels(family) if args.level == "all" else [DEPLOY]
             entry["families"][family] = {}
             for level in levels:
-                agg = run(EvaluationConfig(**{**base.__dict__, "perturbation": perturbation(family, level)}))
+                agg = unit.evaluate(replace(base, perturbation=perturbation(family, level)))
                 entry["families"][family][level] = agg
                 print(f"  {family} {level}: {100 * agg['success']:.1f} % / {agg['mpjpe_mm']:.1f} mm", flush=True)
-        doc["policies"][pol.name] = entry
+        if MODEL in families:
+            if unit.other_model is None:
+                print(f"  model: {unit.name} has no way onto another model (an rgmt policy needs its ONNX export)", flush=True)
+            else:
+                agg = unit.other_model(base)
+                entry["families"][MODEL] = {DEPLOY: agg}
+                print(f"  model deploy: {100 * agg['success']:.1f} % / {agg['mpjpe_mm']:.1f} mm", flush=True)
+        if topple_cfg is not None:
+            result = unit.topple(topple_cfg)
+            entry["topple"] = {k: v for k, v in result.items() if k != "episodes_detail"}
+            entry["topple_episodes"] = result["episodes_detail"]
+            print(f"  topple: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
+        doc["policies"][unit.name] = entry
     doc["meta"]["wall_s"] = round(time.perf_counter() - t0, 1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -141,7 +285,7 @@ def main(argv=None) -> int:
     (out / "table.txt").write_text(text)
     png = plot(doc, out / "robustness.png")
     print(text)
-    print(f"wrote {out / 'robustness.json'}, {out / 'table.txt'}, {png}")
+    print(f"wrote {out / 'robustness.json'}, {out / 'table.txt'}" + (f", {png}" if png else ""))
     return 0
 
 

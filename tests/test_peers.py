@@ -394,3 +394,21 @@ def test_noise_sweep_recipe_with_a_peer(twist2, tmp_path):
     rows = list(csv.DictReader((out / "noise_sweep.csv").open()))
     assert [(r["policy"], r["percent"]) for r in rows] == [("twist2", "0.0"), ("twist2", "500.0")]
     assert (out / "noise_sweep.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_twist2_under_a_perturbation_in_its_own_simulation(twist2):
+    """Pushes and a payload act on TWIST2's model and state; its model is its own again afterwards."""
+    from rgmt.evaluation.perturbations import perturbation
+
+    lib = MotionLibrary.from_clips([build_clip(RawMotion("stand", "test", "stand.npz", 50.0,
+                                                         torch.tensor([[0.0, 0.0, 0.793]], dtype=torch.float64).repeat(160, 1),
+                                                         torch.tensor([[1.0, 0, 0, 0]], dtype=torch.float64).repeat(160, 1),
+                                                         torch.as_tensor(twist2.config.default_joint_pos, dtype=torch.float64).repeat(160, 1)),
+                                               fps=50.0)])
+    mass = twist2.model.body_mass.copy()
+    nominal = evaluate_peer(twist2, lib, EvaluationConfig(seeds=(0,)))
+    for family, level in (("push", "3"), ("payload", "6")):
+        res = evaluate_peer(twist2, lib, EvaluationConfig(seeds=(0,), perturbation=perturbation(family, level)))
+        assert res.meta["perturbation"]["family"] == family
+        assert res.aggregate["mpjpe_mm"] != pytest.approx(nominal.aggregate["mpjpe_mm"], rel=1e-4)
+    assert np.array_equal(twist2.model.body_mass, mass)

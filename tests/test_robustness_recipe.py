@@ -40,3 +40,40 @@ def test_json_table_and_figure(robustness, tmp_path, capsys):
 def test_an_unknown_family_is_named(robustness, tmp_path):
     with pytest.raises(FlagValueError, match="wind"):
         robustness.main(["--zero-policy", "--perturb", "push,wind", "--out", str(tmp_path)])
+
+
+def test_topple_in_the_json_and_the_table(robustness, tmp_path):
+    lib = MotionLibrary.from_clips([stand_clip(11.0)]).save(tmp_path / "stand.pt")
+    out = tmp_path / "robust"
+    assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "topple", "--topple-push", "2.5",
+                            "--seeds", "1", "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    (entry,) = doc["policies"].values()
+    assert {"fell", "recovered", "time_to_recover_s", "resumed_mpjpe_mm"} <= set(entry["topple"])
+    assert entry["topple"]["push_speed_mps"] == doc["meta"]["topple"]["push_speed_mps"] == 2.5
+    assert entry["topple"]["episodes"] == len(entry["topple_episodes"]) == 1 and entry["families"] == {}
+    assert "topple" in (out / "table.txt").read_text()
+
+
+def test_a_bad_topple_push_is_named(robustness, tmp_path):
+    with pytest.raises(FlagValueError, match="--topple-push"):
+        robustness.main(["--zero-policy", "--perturb", "topple", "--topple-push", "-1", "--out", str(tmp_path)])
+
+
+def test_the_model_family_runs_an_export_on_another_model(robustness, tmp_path):
+    """--perturb model: the release's ONNX (found beside its policy.pt) on the model given; here
+    rgmt's own, so the test needs no peer files."""
+    pytest.importorskip("onnxruntime")
+    from rgmt.robot import g1
+
+    lib = MotionLibrary.from_clips([stand_clip(1.0)]).save(tmp_path / "stand.pt")
+    out = tmp_path / "robust"
+    assert robustness.main(["--checkpoint", "pretrained/g1_walk_lafan1/policy.pt", "--zero-policy", "--motions", str(lib),
+                            "--perturb", "model", "--robot-model", str(g1.default_model_path()), "--seeds", "1",
+                            "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    release, zero = doc["policies"].values()
+    assert list(release["families"]) == ["model"] and release["families"]["model"][DEPLOY]["success"] == release["nominal"]["success"]
+    assert release["families"]["model"][DEPLOY]["mpjpe_mm"] == pytest.approx(release["nominal"]["mpjpe_mm"], rel=0.05)
+    assert zero["families"] == {}  # no export to run elsewhere
+    assert "scene_g1.xml" in doc["meta"]["families"]["model"][DEPLOY]

@@ -23,6 +23,35 @@ from rgmt.envs.sim.base import ModelRandomization
 from rgmt.robot import g1
 
 
+def draw_model_randomization(cfg: DomainRandomizationConfig, n: int, nbody: int, nu: int, foot_geoms, torso: int,
+                             generator: torch.Generator) -> ModelRandomization:
+    """Per-world model parameters for ``n`` worlds of a model with ``nbody`` bodies and ``nu``
+    actuators (pure: the env's backends and the peers' simulations apply the same draws)."""
+
+    def u(lo, hi, *shape):
+        return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64, device=generator.device)
+
+    return ModelRandomization(
+        geom_ids=torch.as_tensor(np.asarray(foot_geoms), dtype=torch.long, device=generator.device),
+        foot_friction=u(*cfg.foot_friction, n),
+        com_body=int(torso),
+        com_offset=torch.stack([u(-b, b, n) for b in cfg.torso_com_offset], dim=-1),
+        mass_scale=u(*cfg.mass_scale, n, nbody),
+        kp_scale=u(*cfg.kp_scale, n, nu),
+        kd_scale=u(*cfg.kd_scale, n, nu),
+        added_mass=u(*cfg.torso_added_mass, n) if tuple(cfg.torso_added_mass) != (0.0, 0.0) else None,
+        effort_scale=u(*cfg.effort_scale, n, 1).expand(n, nu).contiguous() if tuple(cfg.effort_scale) != (1.0, 1.0) else None,
+    )
+
+
+def drawn_values(params: ModelRandomization) -> dict[str, np.ndarray]:
+    """The drawn values by their config names (numpy), for reports."""
+    return {k: getattr(params, f).cpu().numpy() for k, f in (
+        ("foot_friction", "foot_friction"), ("torso_com_offset", "com_offset"), ("mass_scale", "mass_scale"),
+        ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"), ("torso_added_mass", "added_mass"),
+        ("effort_scale", "effort_scale")) if getattr(params, f) is not None}
+
+
 class DomainRandomizer:
     def __init__(self, cfg: DomainRandomizationConfig, sim, step_dt: float, device: torch.device):
         self.cfg = cfg
@@ -40,28 +69,10 @@ class DomainRandomizer:
     def randomize_models(self, generator: torch.Generator) -> dict[str, np.ndarray]:
         """Draw per-world parameters on the generator's device (the env's) and hand them to the
         backend (call once, before any reset)."""
-        cfg, n = self.cfg, self.sim.num_envs
-        nb, nu = self.sim.model.nbody, self.sim.model.nu
-
-        def u(lo, hi, *shape):
-            return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64, device=generator.device)
-
-        params = ModelRandomization(
-            geom_ids=torch.as_tensor(self.foot_geoms, dtype=torch.long, device=generator.device),
-            foot_friction=u(*cfg.foot_friction, n),
-            com_body=int(self.torso),
-            com_offset=torch.stack([u(-b, b, n) for b in cfg.torso_com_offset], dim=-1),
-            mass_scale=u(*cfg.mass_scale, n, nb),
-            kp_scale=u(*cfg.kp_scale, n, nu),
-            kd_scale=u(*cfg.kd_scale, n, nu),
-            added_mass=u(*cfg.torso_added_mass, n) if tuple(cfg.torso_added_mass) != (0.0, 0.0) else None,
-            effort_scale=u(*cfg.effort_scale, n, 1).expand(n, nu).contiguous() if tuple(cfg.effort_scale) != (1.0, 1.0) else None,
-        )
+        model = self.sim.model
+        params = draw_model_randomization(self.cfg, self.sim.num_envs, model.nbody, model.nu, self.foot_geoms, int(self.torso), generator)
         self.sim.randomize_model(params)
-        self.drawn = {k: getattr(params, f).cpu().numpy() for k, f in (
-            ("foot_friction", "foot_friction"), ("torso_com_offset", "com_offset"), ("mass_scale", "mass_scale"),
-            ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"), ("torso_added_mass", "added_mass"),
-            ("effort_scale", "effort_scale")) if getattr(params, f) is not None}
+        self.drawn = drawn_values(params)
         return self.drawn
 
     def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:

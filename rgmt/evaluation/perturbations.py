@@ -71,6 +71,9 @@ class Perturbation:
     env: Callable[[G1TrackingEnvConfig], G1TrackingEnvConfig] = field(compare=False, repr=False, default=copy.deepcopy)
     evaluation: dict = field(default_factory=dict, compare=False)  # EvaluationConfig fields
     describe: str = ""
+    # the domain-randomisation fields this level sets (the rest stay nominal): what a peer's own
+    # simulation (rgmt.evaluation.peers.conditions) changes of its model, and nothing else
+    randomizes: dict = field(default_factory=dict, compare=False)
 
     def apply_env(self, cfg: G1TrackingEnvConfig) -> G1TrackingEnvConfig:
         """A changed copy of the evaluation env config (``cfg`` is not touched)."""
@@ -89,7 +92,7 @@ def _dr(text: str, **fields):
         for name, value in fields.items():
             setattr(cfg.domain_randomization, name, value)
         return cfg
-    return env, text
+    return env, text, {}, fields
 
 
 def _push(scale: float):
@@ -114,15 +117,15 @@ def _latency(steps: int):
     def env(cfg):
         cfg.action_delay_steps = (steps, steps)
         return cfg
-    return env, f"PD targets and the actor's observations {steps} control step(s) late", {"observation_delay_steps": steps}
+    return env, f"PD targets and the actor's observations {steps} control step(s) late", {"observation_delay_steps": steps}, {}
 
 
 def _table(entries: dict[str, tuple], family: str, knobs: Callable | None = None) -> dict[str, Perturbation]:
     out = {}
     for level, made in entries.items():
         if knobs is None:
-            env, text, *evaluation = made
-            out[level] = Perturbation(family, level, env=env, evaluation=evaluation[0] if evaluation else {}, describe=text)
+            env, text, evaluation, fields = made
+            out[level] = Perturbation(family, level, env=env, evaluation=evaluation, describe=text, randomizes=fields)
         else:
             out[level] = Perturbation(family, level, evaluation=knobs(made), describe=f"{family} x {made:g}")
     return out

@@ -123,8 +123,9 @@ class EvaluationResult:
 
 
 @torch.no_grad()
-def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config, tcfg, device, seed, progress) -> list[dict]:
-    """Roll one batch of segments (one env each) and return per-episode metric sums and counts."""
+def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config, tcfg, device, seed, progress, probe=None) -> list[dict]:
+    """Roll one batch of segments (one env each) and return per-episode metric sums and counts;
+    ``probe``: a :class:`~rgmt.evaluation.probe.RolloutProbe`."""
     n = len(segs)
     env = make_env(library, n, env_config, tcfg, device=device, seed=seed)
     base = env.base_env
@@ -158,8 +159,14 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
     try:
         with set_interaction_type(InteractionType.DETERMINISTIC):
             for t in range(horizon):
-                if not bool((alive & (t < steps)).any()):
+                if not bool(((alive | (probe is not None and probe.keep_fallen)) & (t < steps)).any()):
                     break
+                if probe is not None:
+                    kick = probe.kick(t, base.sim.state.body_quat_w[:, root_model].to("cpu", torch.float64))
+                    if kick is not None:
+                        dqvel = torch.zeros_like(base.sim.state.qvel)
+                        dqvel[:, :6] = kick.to(dqvel)
+                        base.sim.push((kick != 0).any(-1).to(dev), dqvel)
                 td = env.step(policy(td))
                 fell = td["next", "info", "fell"].reshape(-1)
                 in_seg = t < steps
@@ -168,6 +175,8 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                 valid = alive & in_seg
                 bp, rp, bq, rq = positions()
                 errors.add(bp, rp, valid, bq, rq)
+                if probe is not None:
+                    probe.observe(t, *(x.to("cpu", torch.float64) for x in (bp, rp, bq)))
                 td = step_mdp(td)
                 if bar is not None:
                     bar.update(1)
@@ -211,6 +220,25 @@ def resolve_config(config: EvaluationConfig | None, overrides: dict, library: Mo
     return cfg
 
 
+def protocol_configs(cfg: EvaluationConfig, env_config: G1TrackingEnvConfig,
+                     transforms_config: TransformsConfig) -> tuple[G1TrackingEnvConfig, TransformsConfig]:
+    """The env and transforms configs an evaluation under ``cfg`` (its perturbation's knobs
+    already applied) runs a policy trained with ``env_config`` / ``transforms_config`` in."""
+    tcfg = nominal_transforms_config(transforms_config, cfg.observation_delay_steps, cfg.sensor_offset_level)
+    if cfg.observation_noise_level is not None:
+        tcfg.observation_noise.level = float(cfg.observation_noise_level)
+    if cfg.command_noise_level is not None:
+        tcfg.command_noise.level = float(cfg.command_noise_level)
+    tcfg.seed = None  # make_env seeds the noise from each seed
+    env_cfg = evaluation_env_config(env_config)
+    if cfg.perturbation is not None:
+        env_cfg = cfg.perturbation.apply_env(env_cfg)
+    if cfg.noisy_pd_anchor:
+        tcfg.noisy_command_key = tcfg.noisy_command_key or "noisy_command"
+        env_cfg.pd_anchor_key = tcfg.noisy_command_key
+    return env_cfg, tcfg
+
+
 def evaluate(
     policy,
     library: MotionLibrary,
@@ -229,18 +257,7 @@ def evaluate(
     cfg = resolve_config(config, overrides, library, subsets)
     if cfg.perturbation is not None:
         cfg = cfg.perturbation.apply_evaluation(cfg)
-    tcfg = nominal_transforms_config(transforms_config, cfg.observation_delay_steps, cfg.sensor_offset_level)
-    if cfg.observation_noise_level is not None:
-        tcfg.observation_noise.level = float(cfg.observation_noise_level)
-    if cfg.command_noise_level is not None:
-        tcfg.command_noise.level = float(cfg.command_noise_level)
-    tcfg.seed = None  # make_env seeds the noise from each seed
-    env_cfg = evaluation_env_config(env_config)
-    if cfg.perturbation is not None:
-        env_cfg = cfg.perturbation.apply_env(env_cfg)
-    if cfg.noisy_pd_anchor:
-        tcfg.noisy_command_key = tcfg.noisy_command_key or "noisy_command"
-        env_cfg.pd_anchor_key = tcfg.noisy_command_key
+    env_cfg, tcfg = protocol_configs(cfg, env_config, transforms_config)
     chosen = chosen_clips(library, cfg)
     segs = plan_segments(library, cfg.segment_s, cfg.max_segments_per_clip, chosen)
     episodes: list[dict] = []

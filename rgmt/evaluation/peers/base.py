@@ -37,7 +37,7 @@ from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment,
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 
-__all__ = ["Peer", "PeerError", "ReferenceFrames", "evaluate_peer"]
+__all__ = ["Peer", "PeerError", "ReferenceFrames", "evaluate_peer", "pd_actuated_model"]
 
 
 class PeerError(ValueError):
@@ -61,6 +61,8 @@ class ReferenceFrames:
     joint_vel: np.ndarray  # [N, 29]
     command: np.ndarray  # [N, 38] = [v_ref_b, w_ref_b, g_ref_b, q_ref]
     body_pos_w: np.ndarray  # [N, B, 3] in the library's body order
+    clip: np.ndarray | None = None  # [N] which clip and frame of the library these are (for windows)
+    frame: np.ndarray | None = None
 
     @classmethod
     def gather(cls, library: MotionLibrary, clip: torch.Tensor, frame: torch.Tensor, noise=None) -> "ReferenceFrames":
@@ -73,7 +75,8 @@ class ReferenceFrames:
             command = noise.noisy(command, 1)
         np64 = lambda x: x.detach().cpu().numpy().astype(np.float64)  # noqa: E731
         return cls(np64(f["root_pos"]), np64(f["root_quat"]), np64(f["body_lin_vel_w"][:, root]), np64(f["body_ang_vel_w"][:, root]),
-                   np64(f["joint_pos"]), np64(f["joint_vel"]), np64(command), np64(f["body_pos_w"]))
+                   np64(f["joint_pos"]), np64(f["joint_vel"]), np64(command), np64(f["body_pos_w"]),
+                   clip.detach().cpu().numpy(), frame.detach().cpu().numpy())
 
 
 class Peer(ABC):
@@ -119,6 +122,12 @@ class Peer(ABC):
     def act(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, reference_obs: np.ndarray) -> np.ndarray:
         """One policy call for envs ``rows``: the controls [R, nu] to hold for one policy period."""
 
+    def pose_ctrl(self, joint_pos: np.ndarray) -> np.ndarray:
+        """The controls [N, nu] that hold the joints at ``joint_pos`` [N, 29] (what the motors hold
+        before a late first command arrives, under action latency)."""
+        raise NotImplementedError(f"peer {self.name!r} does not say which controls hold a pose (Peer.pose_ctrl), "
+                                  "so it cannot be run under action latency")
+
     def physics(self, data: mujoco.MjData, ctrl: np.ndarray) -> None:
         """One policy period of physics with ``ctrl`` held (override for a control law that needs
         Python at physics rate; the default expects it inside the model's actuators)."""
@@ -140,6 +149,47 @@ class Peer(ABC):
                 "reference_dt": self.reference_dt}
 
 
+def pd_actuated_model(path, kp: np.ndarray, kd: np.ndarray, torque_limit: np.ndarray,
+                      physics_dt: float | None = None) -> tuple[mujoco.MjModel, np.ndarray]:
+    """A G1 model from ``path`` whose actuators compute ``clip(kp (ctrl - q) - kd q̇, ±torque_limit)``
+    at every physics step (``ctrl`` = the joint targets, per joint in rgmt's JOINT_NAMES order),
+    whatever they were (torque motors, position servos); returns it and the actuator of each joint.
+    ``physics_dt`` replaces its timestep (None: its own). A model whose joints or actuators are
+    not the G1's 29 is a :class:`PeerError` naming the file."""
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as err:
+        raise PeerError(path, f"MuJoCo cannot load the model ({err})") from None
+    if model.njnt < 1 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
+        raise PeerError(path, "the model's first joint must be the free root joint")
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(1, model.njnt)]
+    if tuple(names) != g1.JOINT_NAMES or list(model.jnt_qposadr[1:]) != list(range(7, 7 + g1.NUM_JOINTS)):
+        raise PeerError(path, f"the model's hinge joints are not rgmt's 29 JOINT_NAMES in order (got {names})")
+    by_joint = {}
+    for a in range(model.nu):
+        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            by_joint[names[model.actuator_trnid[a, 0] - 1]] = a
+    missing = [j for j in g1.JOINT_NAMES if j not in by_joint]
+    if missing or model.nu != g1.NUM_JOINTS:
+        raise PeerError(path, f"expected one actuator per joint ({g1.NUM_JOINTS}), missing for {missing}, {model.nu} actuators")
+    act = np.array([by_joint[j] for j in g1.JOINT_NAMES])
+    if physics_dt is not None:
+        model.opt.timestep = physics_dt
+    model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
+    model.actuator_biastype[act] = mujoco.mjtBias.mjBIAS_AFFINE
+    model.actuator_gainprm[act] = 0.0
+    model.actuator_biasprm[act] = 0.0
+    model.actuator_gainprm[act, 0] = kp
+    model.actuator_biasprm[act, 1] = -kp
+    model.actuator_biasprm[act, 2] = -kd
+    model.actuator_gear[act] = 0.0
+    model.actuator_gear[act, 0] = 1.0
+    model.actuator_ctrllimited[act] = 0
+    model.actuator_forcelimited[act] = 1
+    model.actuator_forcerange[act] = np.stack([-torque_limit, torque_limit], axis=-1)
+    return model, act
+
+
 def _check_rates(peer: Peer, library: MotionLibrary) -> None:
     if abs(1.0 / library.fps - peer.reference_dt) > 1e-9:
         raise ValueError(f"peer {peer.name!r} reads a reference every {peer.reference_dt} s; the library is at {library.fps} fps")
@@ -156,9 +206,13 @@ def _unstable(data: mujoco.MjData) -> bool:
 
 
 @torch.no_grad()
-def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], seed: int, noise_level: float, progress: bool) -> list[dict]:
+def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], seed: int, noise_level: float, progress: bool,
+                     perturbation=None, probe=None) -> list[dict]:
     """Roll one batch of segments (one MjData each) and return per-episode metric sums and counts,
-    the same fields as :func:`rgmt.evaluation.rollout._roll_batch` writes."""
+    the same fields as :func:`rgmt.evaluation.rollout._roll_batch` writes; ``perturbation`` acts
+    on the peer's simulation (:class:`~rgmt.evaluation.peers.conditions.PeerConditions`),
+    ``probe`` is a :class:`~rgmt.evaluation.probe.RolloutProbe`."""
+    from rgmt.evaluation.peers.conditions import PeerConditions
     from rgmt.transforms import CommandNoise
 
     n = len(segs)
@@ -178,6 +232,7 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
         d.qpos[:], d.qvel[:] = qp, qv
         mujoco.mj_forward(model, d)
     peer.reset(n)
+    cond = PeerConditions(peer, perturbation, n, seed, qpos, qvel) if perturbation is not None else None
 
     root_id = int(ids[root])
 
@@ -200,26 +255,41 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
         bar = tqdm(total=horizon, desc=f"{peer.name} seed {seed} ({n} segments)", leave=False)
     try:
         for t in range(horizon):
-            active = alive & (t < steps)
+            active = (alive | (probe is not None and probe.keep_fallen)) & (t < steps)
             rows = np.flatnonzero(active)
             if rows.size == 0:
                 break
+            if probe is not None:
+                kick = probe.kick(t, torch.from_numpy(np.stack([d.qpos[3:7] for d in datas])))
+                for i in rows if kick is not None else ():
+                    datas[i].qvel[:6] += kick[i].numpy()
             idx = torch.from_numpy(rows).to(library.device)
             ref = ReferenceFrames.gather(library, clip[idx], start[idx] + t, noise)
             ref_obs = peer.reference_observation(ref)
             for _ in range(peer.policy_per_reference):
                 qp = np.stack([datas[i].qpos for i in rows])
                 qv = np.stack([datas[i].qvel for i in rows])
+                if cond is not None:
+                    qp, qv = cond.read(rows, qp, qv)
                 ctrl = peer.act(rows, qp, qv, ref_obs)
+                if cond is not None:
+                    ctrl = cond.send(rows, ctrl)
                 # one C call per env and policy period: each env is the peer's own continuous simulation
                 # (mujoco.rollout would restart every period from a state without the solver's warm start)
                 for j, i in enumerate(rows):
-                    peer.physics(datas[i], ctrl[j])
+                    if cond is not None:
+                        cond.physics(i, datas[i], ctrl[j])
+                    else:
+                        peer.physics(datas[i], ctrl[j])
+            if cond is not None:
+                cond.after_frame(rows, datas)
             broken = np.zeros(n, dtype=bool)
             for i in rows:
                 broken[i] = _unstable(datas[i])
                 mujoco.mj_kinematics(model, datas[i])  # body poses of the state reached, not of the last step's start
             bp, rp, bq, rq = positions(start + t + 1)
+            if probe is not None:
+                probe.observe(t, bp, rp, bq)
             root_now = torch.from_numpy(np.stack([d.qpos[:3] for d in datas]))
             ref_root = library.get(clip, start + t + 1, keys=("root_pos",))["root_pos"].to("cpu", torch.float64)
             fallen = fell(root_now, ref_root).numpy() | broken
@@ -232,6 +302,8 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
     finally:
         if bar is not None:
             bar.close()
+        if cond is not None:
+            cond.close()
     return errors.rows(segs, seed, success)
 
 
@@ -246,9 +318,13 @@ def evaluate_peer(
 
     ``config.command_noise_level`` (None = 0) corrupts the reference command as in rgmt's
     evaluation; ``observation_noise_level`` and ``noisy_pd_anchor`` do not apply to peers and
-    are recorded as such in ``meta``.
+    are recorded as such in ``meta``. ``config.perturbation`` (a named perturbation) acts on the
+    peer's own model and state (:mod:`rgmt.evaluation.peers.conditions`).
     """
     cfg = resolve_config(config, overrides, library, subsets)
+    pert = cfg.perturbation
+    if pert is not None:
+        cfg = pert.apply_evaluation(cfg)
     _check_rates(peer, library)
     ids, kept = peer.body_ids(library.body_names)
     missing_kp = [b for b in g1.KEYPOINT_BODIES if b not in [library.body_names[i] for i in kept]]
@@ -261,16 +337,18 @@ def evaluate_peer(
     episodes: list[dict] = []
     first: list[dict] | None = None
     for seed in cfg.seeds:
-        if level == 0.0 and first is not None:  # deterministic: the same rollouts for every seed
+        if level == 0.0 and pert is None and first is not None:  # deterministic: the same rollouts for every seed
             episodes += [dict(e, seed=int(seed)) for e in first]
             continue
         rows: list[dict] = []
         for i in range(0, len(segs), cfg.max_envs):
-            rows += _roll_peer_batch(peer, library, segs[i : i + cfg.max_envs], int(seed), level, cfg.progress)
+            rows += _roll_peer_batch(peer, library, segs[i : i + cfg.max_envs], int(seed), level, cfg.progress, pert)
         first = first if first is not None else rows
         episodes += rows
     result = summarise(episodes, library, chosen, cfg.seeds, subsets)
     result.meta = {"segment_s": cfg.segment_s, "seeds": list(cfg.seeds), "observation_noise_level": None, "command_noise_level": level,
                    "noisy_pd_anchor": None, "fps": library.fps, "segments": len(segs), **peer.describe(),
                    "bodies_compared": len(kept), "bodies_not_in_peer_model": unmatched}
+    if pert is not None:
+        result.meta["perturbation"] = {"family": pert.family, "level": pert.level, "describe": pert.describe}
     return result

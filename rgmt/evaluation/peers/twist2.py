@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from rgmt.deploy.npmath import quat_apply_inverse
-from rgmt.evaluation.peers.base import Peer, PeerError, ReferenceFrames
+from rgmt.evaluation.peers.base import Peer, PeerError, ReferenceFrames, pd_actuated_model
 from rgmt.robot import g1
 
 __all__ = ["Twist2", "Twist2Config", "Twist2Observation", "roll_pitch_from_quat", "roll_pitch_from_gravity"]
@@ -106,41 +106,11 @@ def roll_pitch_from_gravity(g: np.ndarray) -> np.ndarray:
 
 def _load_model(path: Path, cfg: Twist2Config) -> tuple[mujoco.MjModel, np.ndarray]:
     """Their model with the PD law in its actuators; returns it and the actuator of each joint."""
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as err:
-        raise PeerError(path, f"MuJoCo cannot load the model ({err})") from None
-    if model.njnt < 1 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
-        raise PeerError(path, "the model's first joint must be the free root joint")
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(1, model.njnt)]
-    if tuple(names) != g1.JOINT_NAMES or list(model.jnt_qposadr[1:]) != list(range(7, 7 + g1.NUM_JOINTS)):
-        raise PeerError(path, f"the model's hinge joints are not rgmt's 29 JOINT_NAMES in order (got {names})")
-    by_joint = {}
-    for a in range(model.nu):
-        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
-            by_joint[names[model.actuator_trnid[a, 0] - 1]] = a
-    missing = [j for j in g1.JOINT_NAMES if j not in by_joint]
-    if missing or model.nu != g1.NUM_JOINTS:
-        raise PeerError(path, f"expected one actuator per joint ({g1.NUM_JOINTS}), missing for {missing}, {model.nu} actuators")
-    act = np.array([by_joint[j] for j in g1.JOINT_NAMES])
     kp, kd = np.asarray(cfg.kp, dtype=float), np.asarray(cfg.kd, dtype=float)
     tau = np.asarray(cfg.torque_limit if cfg.torque_limit is not None else cfg.kp, dtype=float)
     if not (kp.shape == kd.shape == tau.shape == (g1.NUM_JOINTS,)):
         raise ValueError(f"Twist2Config: kp, kd and torque_limit need {g1.NUM_JOINTS} values")
-    model.opt.timestep = cfg.physics_dt
-    model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
-    model.actuator_biastype[act] = mujoco.mjtBias.mjBIAS_AFFINE
-    model.actuator_gainprm[act] = 0.0
-    model.actuator_biasprm[act] = 0.0
-    model.actuator_gainprm[act, 0] = kp
-    model.actuator_biasprm[act, 1] = -kp
-    model.actuator_biasprm[act, 2] = -kd
-    model.actuator_gear[act] = 0.0
-    model.actuator_gear[act, 0] = 1.0
-    model.actuator_ctrllimited[act] = 0
-    model.actuator_forcelimited[act] = 1
-    model.actuator_forcerange[act] = np.stack([-tau, tau], axis=-1)
-    return model, act
+    return pd_actuated_model(path, kp, kd, tau, cfg.physics_dt)
 
 
 def _check_onnx(path: Path, cfg: Twist2Config, num_threads: int):
@@ -270,6 +240,11 @@ class Twist2(Peer):
         target = self.obs.default_q + c.action_scale * np.clip(raw, -c.action_clip, c.action_clip)
         ctrl = np.empty((len(rows), self.model.nu))
         ctrl[:, self.actuators] = target
+        return ctrl
+
+    def pose_ctrl(self, joint_pos: np.ndarray) -> np.ndarray:
+        ctrl = np.empty((len(joint_pos), self.model.nu))
+        ctrl[:, self.actuators] = joint_pos
         return ctrl
 
     def describe(self) -> dict:

@@ -1,0 +1,32 @@
+"""A probe: what a test beyond the protocol's metrics needs from a batch rollout, for rgmt's
+policies and for peers alike (the topple test, :mod:`rgmt.evaluation.topple`).
+
+The two evaluators (:func:`rgmt.evaluation.rollout._roll_batch` and the peers'
+``_roll_peer_batch``) call it at the same points of every control step, so one probe measures
+both kinds of policy the same way:
+
+* ``kick(t, root_quat)`` before control step ``t``: a root velocity change ``[n, 6]`` (linear in
+  the world frame, angular in the body frame, MuJoCo's free-joint convention) added to the state,
+  or None;
+* ``observe(t, body_pos, ref_body_pos, root_quat)`` after it: the bodies of robot and reference
+  (the library's body order, world frame) and the robot's root quaternion (wxyz), CPU float64.
+
+With ``keep_fallen`` the rollout goes on simulating episodes past the paper's fall criterion
+(the protocol's metrics still stop at the fall).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from torch import Tensor
+
+__all__ = ["RolloutProbe"]
+
+
+class RolloutProbe(Protocol):
+    keep_fallen: bool
+
+    def kick(self, t: int, root_quat: Tensor) -> Tensor | None: ...
+
+    def observe(self, t: int, body_pos: Tensor, ref_body_pos: Tensor, root_quat: Tensor) -> None: ...

@@ -1,0 +1,108 @@
+"""rgmt.evaluation.topple: the outcome rules on known frames, the kick's direction, and the test
+run end to end in rgmt's env and in a peer's simulation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rgmt.envs import G1TrackingEnvConfig
+from rgmt.evaluation import ZeroResidualPolicy
+from rgmt.evaluation.topple import (ToppleConfig, ToppleProbe, calibrate, summarise_topple, topple_outcomes, topple_peer,
+                                    topple_policy, topple_segments)
+from rgmt.motion import MotionLibrary
+from rgmt.transforms import TransformsConfig
+from tests.test_env import stand_clip
+from tests.test_peer_perturbations import _Held
+
+FPS = 50.0
+CFG = ToppleConfig(push_at_s=1.0, get_up_within_s=2.0, stay_up_s=0.5, resumed_s=1.0)
+
+
+def frames(T=300, n=1):
+    return np.zeros((T, n)), np.zeros((T, n)), np.full((T, n), 30.0)
+
+
+def test_a_fall_and_a_get_up_are_timed_from_the_frames():
+    h, tilt, mpjpe = frames()
+    h[70:130, 0] = 0.5  # falls 20 frames after the push (frame 50), down for 1.2 s
+    tilt[70:140, 0] = 1.2  # and still tilted 10 frames after its height is back
+    mpjpe[140:190, 0] = 80.0
+    (row,) = topple_outcomes(h, tilt, mpjpe, CFG, FPS)
+    assert row["fell"] and not row["fell_before_push"] and row["fall_s"] == pytest.approx(21 / FPS)
+    assert row["got_up"] and row["time_to_get_up_s"] == pytest.approx(70 / FPS)
+    assert row["resumed_mpjpe_mm"] == pytest.approx(80.0)
+
+
+def test_a_bounce_is_not_getting_up_and_late_is_too_late():
+    h, tilt, mpjpe = frames(n=3)
+    h[60:, 0] = 0.5
+    h[80:85, 0] = 0.0  # up for 0.1 s only (stay_up_s is 0.5)
+    h[60:170, 1] = 0.5  # up 2.2 s after the fall: later than get_up_within_s
+    h[10:20, 2] = 0.5  # fell before the push
+    rows = topple_outcomes(h, tilt, mpjpe, CFG, FPS)
+    assert rows[0]["fell"] and not rows[0]["got_up"]
+    assert rows[1]["fell"] and not rows[1]["got_up"]
+    assert rows[2]["fell_before_push"] and not rows[2]["fell"]
+    s = summarise_topple(rows, CFG)
+    assert s["pushed"] == 2 and s["fell"] == 1.0 and s["recovered"] == 0.0 and s["fell_before_push"] == pytest.approx(1 / 3)
+    assert math.isnan(s["time_to_recover_s"])
+
+
+def test_the_kick_is_lateral_to_the_robots_heading_once():
+    probe = ToppleProbe(200, ToppleConfig(push_speed=2.0, push_at_s=1.0), FPS, root=0, seed=0)
+    yaw = torch.full((200,), math.pi / 2, dtype=torch.float64)
+    quat = torch.stack([torch.cos(yaw / 2), 0 * yaw, 0 * yaw, torch.sin(yaw / 2)], -1).double()
+    assert probe.kick(49, quat) is None and probe.kick(51, quat) is None
+    k = probe.kick(50, quat)
+    assert torch.allclose(k[:, 1], torch.zeros(200, dtype=torch.float64), atol=1e-12) and (k[:, 2:] == 0).all()
+    assert torch.allclose(k[:, 0].abs(), torch.full((200,), 2.0, dtype=torch.float64))  # facing +y: left is -x
+    left = probe.side > 0
+    assert (k[left, 0] < 0).all() and (k[~left, 0] > 0).all() and 0.3 < left.double().mean() < 0.7
+
+
+def test_segments_run_the_whole_horizon_or_are_left_out():
+    lib = MotionLibrary.from_clips([stand_clip(12.0), stand_clip(3.0, name="short")])
+    segs = topple_segments(lib, ToppleConfig(segment_s=6.0))
+    steps = int(round(ToppleConfig().horizon_s * FPS))
+    assert segs and all(s.clip == 0 and s.steps == steps and s.start + steps <= lib.clip_length[0] - 1 for s in segs)
+
+
+def test_calibrate_takes_the_smallest_speed_that_topples():
+    falls = {0.5: 0.0, 1.0: 0.5, 1.5: 0.9, 2.0: 1.0}
+    speed, tried = calibrate(lambda v: {"fell": falls[v]}, ladder=(0.5, 1.0, 1.5, 2.0), target=0.8)
+    assert speed == 1.5 and tried == {"0.5": 0.0, "1": 0.5, "1.5": 0.9}
+    assert calibrate(lambda v: {"fell": 0.0}, ladder=(1.0,))[0] is None
+
+
+@pytest.fixture(scope="module")
+def stand():
+    return MotionLibrary.from_clips([stand_clip(5.0)])
+
+
+SHORT = ToppleConfig(push_speed=3.0, push_at_s=0.5, get_up_within_s=1.0, stay_up_s=0.2, resumed_s=0.5, segment_s=2.0, max_segments_per_clip=2)
+
+
+def _fall_times(result):
+    return [d["fall_s"] for d in result["episodes_detail"]]
+
+
+def test_a_hard_kick_topples_the_zero_residual_policy_in_rgmts_env_and_the_episode_goes_on(stand):
+    r = topple_policy(ZeroResidualPolicy(), stand, G1TrackingEnvConfig(), TransformsConfig(), SHORT)
+    assert r["episodes"] == 2 and r["fell_before_push"] == 0.0 and r["fell"] == 1.0
+    assert r["recovered"] == 0.0  # PD on a standing pose does not get up
+    # PD alone sinks within about 1.5 s anyway; the kick makes it fall at once
+    gentle = topple_policy(ZeroResidualPolicy(), stand, G1TrackingEnvConfig(), TransformsConfig(), ToppleConfig(
+        **{**SHORT.__dict__, "push_speed": 0.05}))
+    assert max(_fall_times(r)) < 0.4 < min(_fall_times(gentle))
+
+
+def test_the_same_kick_topples_a_peer_in_its_own_simulation(stand):
+    r = topple_peer(_Held(), stand, SHORT)
+    assert r["episodes"] == 2 and r["fell"] == 1.0 and r["fell_before_push"] == 0.0
+    assert {d["side"] for d in r["episodes_detail"]} <= {"left", "right"}
+    gentle = topple_peer(_Held(), stand, ToppleConfig(**{**SHORT.__dict__, "push_speed": 0.05}))
+    assert max(_fall_times(r)) < 0.4 < min(_fall_times(gentle))
