@@ -14,8 +14,10 @@ command extends the curve as the run goes on. The zero-residual policy and any `
 evaluated once on the same segments (``OUT/baselines.json``) and drawn as horizontal lines.
 Each row also has the success on the upright and on the crouching segments apart
 (:func:`rgmt.evaluation.falls.segment_kinds`): the pelvis staying above 0.6 m or not.
-``OUT/protocol.json`` records what the rows were measured on (clips and their frames, segment
-length, seeds): a rerun on other motions or another protocol into the same folder is refused
+``--perturb FAMILY[:LEVEL]`` measures the curve under a named perturbation
+(``rgmt.evaluation.perturbations``; ``combined``: every family at its deploy level at once), the
+robust release's second curve. ``OUT/protocol.json`` records what the rows were measured on
+(clips and their frames, segment length, seeds, perturbation): a rerun on other motions or another protocol into the same folder is refused
 rather than mixed into one curve. Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
 """
 
@@ -75,11 +77,25 @@ def _by_kind(result, library) -> dict:
     return {f"{k}_success": kinds[k][1] if k in kinds else float("nan") for k in ("upright", "crouching")}
 
 
-def protocol(library, motions: list[str], segment_s: float, seeds: int) -> dict:
+def protocol(library, motions: list[str], segment_s: float, seeds: int, perturb: str | None = None) -> dict:
     """What a curve's rows were measured on: the clips by name and length (not the spelling of
-    ``--motions``, which may name the same files another way), the segment length and the seeds."""
+    ``--motions``, which may name the same files another way), the segment length, the seeds and
+    the perturbation (None: nominal)."""
     return {"clips": {c.name: c.num_frames for c in library.clips}, "segment_s": float(segment_s), "seeds": int(seeds),
-            "motions": list(motions)}
+            "motions": list(motions), "perturbation": perturb}
+
+
+def parse_perturb(text: str | None):
+    """``--perturb FAMILY[:LEVEL]`` (level default deploy) as a Perturbation, or None."""
+    if not text:
+        return None
+    from rgmt.evaluation.perturbations import DEPLOY, perturbation
+
+    family, _, level = text.partition(":")
+    try:
+        return perturbation(family, level or DEPLOY)
+    except KeyError as err:
+        raise SystemExit(f"--perturb {text}: {err.args[0]}") from None
 
 
 def check_protocol(path: Path, current: dict, has_rows: bool) -> None:
@@ -90,7 +106,7 @@ def check_protocol(path: Path, current: dict, has_rows: bool) -> None:
         path.write_text(json.dumps(current, indent=2))
         return
     saved = json.loads(path.read_text())
-    differ = [k for k in ("clips", "segment_s", "seeds") if saved.get(k) != current[k]]
+    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation") if saved.get(k) != current[k]]
     if differ:
         detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current[k]!r}" for k in differ if k != "clips")
         if "clips" in differ:
@@ -151,6 +167,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=2, help="rollouts per segment (noise seeds 0..n-1)")
     p.add_argument("--segment-s", type=float, default=10.0)
     p.add_argument("--peer", action="append", default=[], help="released tracker drawn as a baseline (e.g. twist2)")
+    p.add_argument("--perturb", default=None, metavar="FAMILY[:LEVEL]", help="measure under this perturbation (combined: all at deploy)")
     p.add_argument("--out", required=True, help="output folder (or PNG path with --plot)")
     p.add_argument("--plot", nargs="+", metavar="CSV", help="only plot these curve.csv files (with baselines.json beside the first)")
     p.add_argument("--title", default="")
@@ -178,11 +195,12 @@ def main(argv=None) -> int:
     if not todo:
         p.error(f"{run}/checkpoints holds no iter_*.pt at multiples of {args.every}")
     library = make_library(args.motions, "cpu")
-    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), progress=False)
+    cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), progress=False,
+                           perturbation=parse_perturb(args.perturb))
     curve_path = out / "curve.csv"
     rows = read_curve(curve_path)
     out.mkdir(parents=True, exist_ok=True)
-    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds)), bool(rows))
+    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds), args.perturb), bool(rows))
     done = {r["iteration"] for r in rows}
     print(f"{library}; {len(todo)} checkpoints at multiples of {args.every}, {len(done)} already in {curve_path}")
     for it, path in todo:

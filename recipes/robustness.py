@@ -42,7 +42,7 @@ from rgmt.envs.tracking_env import make_library
 from rgmt.errors import FlagValueError, require_file, run_main
 from rgmt.evaluation import EvaluationConfig, evaluate
 from rgmt.evaluation.peers import add_peer_arguments, evaluate_peer, peers_from_args
-from rgmt.evaluation.perturbations import DEPLOY, FAMILIES, family_levels, perturbation
+from rgmt.evaluation.perturbations import COMBINED, DEPLOY, FAMILIES, family_levels, perturbation
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.topple import LADDER, ToppleConfig, calibrate, topple_peer, topple_policy
 
@@ -50,13 +50,18 @@ TOPPLE, MODEL = "topple", "model"
 
 
 def parse_families(text: str | None) -> list[str]:
-    known = list(FAMILIES) + [MODEL, TOPPLE]
+    known = list(FAMILIES) + [COMBINED, MODEL, TOPPLE]
     names = known if not text else [f.strip() for f in text.split(",") if f.strip()]
     unknown = [f for f in names if f not in known]
     if unknown:
         raise FlagValueError(f"--perturb names {', '.join(unknown)}", "on the command line",
                              f"give families from: {', '.join(known)}")
     return names
+
+
+def levels_of(family: str, level: str) -> list[str]:
+    """The levels a run measures of ``family``: all of them, or the deploy level (the only level of ``combined``)."""
+    return family_levels(family) if level == "all" and family != COMBINED else [DEPLOY]
 
 
 def parse_push(text: str) -> float | None:
@@ -185,7 +190,8 @@ def main(argv=None) -> int:
     p.add_argument("--onnx", action="append", default=[], metavar="PATH", help="exported policy (repeatable)")
     p.add_argument("--zero-policy", action="store_true", help="also the zero-residual policy (a = 0)")
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motions (default: the bundled clips)")
-    p.add_argument("--perturb", default=None, metavar="FAMILY[,FAMILY]", help=f"families (default all: {','.join(FAMILIES)},topple)")
+    p.add_argument("--perturb", default=None, metavar="FAMILY[,FAMILY]",
+                   help=f"families (default all: {','.join(FAMILIES)},{COMBINED},{MODEL},{TOPPLE})")
     p.add_argument("--level", choices=(DEPLOY, "all"), default=DEPLOY, help="the deploy level only, or every level")
     p.add_argument("--quick", action="store_true", help="deploy levels, one seed")
     p.add_argument("--seeds", type=int, default=2)
@@ -232,7 +238,7 @@ def main(argv=None) -> int:
     base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip)
     physical = [f for f in families if f not in (TOPPLE, MODEL)]
     doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s,
-                    "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in family_levels(f)}
+                    "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in levels_of(f, "all")}
                                                       for f in physical}},
            "policies": {}}
     if MODEL in families:
@@ -258,7 +264,7 @@ def main(argv=None) -> int:
         entry = {"nominal": unit.evaluate(base), "families": {}}
         print(f"{unit.name}: nominal {100 * entry['nominal']['success']:.1f} %", flush=True)
         for family in physical:
-            levels = family_levels(family) if args.level == "all" else [DEPLOY]
+            levels = levels_of(family, args.level)
             entry["families"][family] = {}
             for level in levels:
                 agg = unit.evaluate(replace(base, perturbation=perturbation(family, level)))

@@ -114,3 +114,19 @@ def test_each_family_runs_under_the_evaluator(library, family):
         assert meta["sensor_offset_level"] == 1.0
     if family == "latency":  # both ways: the PD targets (env) and the actor's observations (transforms)
         assert meta["observation_delay_steps"] == 1
+
+
+def test_combined_sets_every_familys_deploy_part_at_once():
+    from rgmt.evaluation.perturbations import COMBINED
+
+    base = evaluation_env_config(G1TrackingEnvConfig())
+    both = perturbation(COMBINED)
+    cfg = both.apply_env(base)
+    dr = cfg.domain_randomization
+    assert dr.enabled and dr.foot_friction == (0.3, 0.3) and dr.torso_added_mass == (3.0, 3.0)
+    assert dr.kp_scale == (0.9, 1.1) and dr.effort_scale == (0.9, 1.1) and dr.push_interval_s == (1.0, 3.0)
+    assert cfg.action_delay_steps == (1, 1)
+    knobs = both.apply_evaluation(EvaluationConfig())
+    assert knobs.observation_delay_steps == 1 and knobs.sensor_offset_level == 1.0
+    assert knobs.command_noise_level == 1.0 and knobs.noisy_pd_anchor
+    assert all(f in both.describe for f in FAMILIES) and not base.domain_randomization.enabled

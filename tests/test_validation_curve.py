@@ -41,6 +41,16 @@ def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, mon
     with pytest.raises(SystemExit, match="clips only now"):
         mod.main(["--run", str(run), "--motions", str(clip), str(other), *argv[4:]])
     assert [r["iteration"] for r in mod.read_curve(out / "curve.csv")] == [1, 2]
+    # nor rows measured under a perturbation; that curve goes to its own folder
+    monkeypatch.undo()
+    with pytest.raises(SystemExit, match="perturbation: saved None, now 'combined'"):
+        mod.main([*argv, "--perturb", "combined"])
+    hard = tmp_path / "val_combined"
+    assert mod.main([*argv[:-1], str(hard), "--perturb", "combined"]) == 0
+    assert json.loads((hard / "protocol.json").read_text())["perturbation"] == "combined"
+    assert len(mod.read_curve(hard / "curve.csv")) == 2
+    with pytest.raises(SystemExit, match="no perturbation family 'wind'"):
+        mod.main([*argv[:-1], str(tmp_path / "x"), "--perturb", "wind"])
 
 
 

@@ -38,9 +38,10 @@ from typing import Callable
 
 from rgmt.envs.config import G1TrackingEnvConfig
 
-__all__ = ["Perturbation", "FAMILIES", "family_levels", "perturbation", "DEPLOY"]
+__all__ = ["Perturbation", "FAMILIES", "family_levels", "perturbation", "combine", "COMBINED", "DEPLOY"]
 
 DEPLOY = "deploy"
+COMBINED = "combined"  # every family at its deploy level at once (perturbation(COMBINED))
 NOMINAL_FOOT_FRICTION = 0.6  # rgmt/robot/assets/g1.xml, the feet's class
 PUSH_LIN = (0.5, 0.5, 0.2)  # m/s, BeyondMimic
 PUSH_ANG = (0.52, 0.52, 0.78)  # rad/s, BeyondMimic
@@ -159,8 +160,33 @@ def family_levels(family: str) -> list[str]:
     return list(FAMILIES[family])
 
 
+def combine(parts, family: str = COMBINED, level: str = DEPLOY) -> Perturbation:
+    """Several perturbations at once: the domain-randomisation fields each sets, the latency and
+    the evaluation knobs of all (where two set the same field, the later one's value)."""
+    parts = list(parts)
+    fields, evaluation = {}, {}
+    for part in parts:
+        fields.update(part.randomizes)
+        evaluation.update(part.evaluation)
+
+    def env(cfg):
+        cfg = _neutral(cfg) if fields else cfg
+        for name, value in fields.items():
+            setattr(cfg.domain_randomization, name, value)
+        for part in parts:
+            if not part.randomizes:  # latency: its env function sets the action delay only
+                cfg = part.env(cfg)
+        return cfg
+
+    return Perturbation(family, level, env=env, evaluation=evaluation, randomizes=fields,
+                        describe="; ".join(f"{part.family}: {part.describe}" for part in parts))
+
+
 def perturbation(family: str, level: str = DEPLOY) -> Perturbation:
-    """``FAMILIES[family][level]``, with the names said when either is unknown."""
+    """``FAMILIES[family][level]``, with the names said when either is unknown; ``COMBINED``: every
+    family at its deploy level at once (its only level)."""
+    if family == COMBINED and level == DEPLOY:
+        return combine(perturbation(f) for f in FAMILIES)
     levels = FAMILIES.get(family)
     if levels is None:
         raise KeyError(f"no perturbation family {family!r} (have {', '.join(FAMILIES)})")
