@@ -10,6 +10,9 @@ best mean validation success, ``rgmt.training.averaging.best_window``)::
     python benchmarks/validation_curve.py --run runs/walk --motions recipes/splits/lafan1_walk.json:validation --every 100 --out runs/walk/validation
     python recipes/average_checkpoints.py --best-window 6 --run runs/walk
 
+With several ``--curve`` files (a nominal and a perturbed validation curve, say) the window is the
+best on their mean success, each curve weighing the same.
+
 The actor's and critic's weights are the mean of the checkpoints'; the normalisers' running
 statistics, the config and the training history (samples, hours) are the newest checkpoint's.
 The file loads wherever ``--checkpoint`` or ``--run.init_from`` is taken; it cannot be resumed.
@@ -32,28 +35,33 @@ def main(argv=None) -> int:
     p.add_argument("--best-window", type=int, metavar="N",
                    help="instead: the N consecutive checkpoints of --run with the best mean validation success")
     p.add_argument("--run", type=Path, help="with --best-window: the run folder (its checkpoints/ and validation curve)")
-    p.add_argument("--curve", type=Path, help="with --best-window: the validation curve (default RUN/validation/curve.csv)")
+    p.add_argument("--curve", type=Path, action="append", default=None,
+                   help="with --best-window: the validation curve (default RUN/validation/curve.csv); repeat to choose on their mean")
     p.add_argument("--out", type=Path, help="the averaged checkpoint to write (default with --best-window: RUN/avg_FIRST_LAST.pt)")
     args = p.parse_args(argv)
 
-    from rgmt.training.averaging import average_checkpoints, best_window
+    from rgmt.training.averaging import average_checkpoints, best_window, mean_curve
     from rgmt.training.checkpoint import save_checkpoint, training_cost
 
     paths = args.checkpoints
     if args.best_window is not None:
         if paths or args.run is None:
             p.error("--best-window chooses from --run's checkpoints: give --run and no checkpoint paths")
-        curve = args.curve or args.run / "validation" / "curve.csv"
-        if not curve.is_file():
-            p.error(f"{curve}: no validation curve (benchmarks/validation_curve.py --run {args.run} ... --out {curve.parent} writes it)")
-        with curve.open() as f:
-            rows = [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
+        curves = args.curve or [args.run / "validation" / "curve.csv"]
+        tables = []
+        for curve in curves:
+            if not curve.is_file():
+                p.error(f"{curve}: no validation curve (benchmarks/validation_curve.py --run {args.run} ... --out {curve.parent} writes it)")
+            with curve.open() as f:
+                tables.append([{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)])
+        rows = tables[0] if len(tables) == 1 else mean_curve(tables)
+        name = " + ".join(map(str, curves))
         try:
             its = best_window(rows, args.best_window)
         except ValueError as err:
-            p.error(f"{curve}: {err}")
+            p.error(f"{name}: {err}")
         mean = sum(r["success"] for r in rows if int(r["iteration"]) in its) / len(its)
-        print(f"{curve}: best window of {len(its)}: iterations {its[0]}-{its[-1]}, mean validation success {100 * mean:.1f} %")
+        print(f"{name}: best window of {len(its)}: iterations {its[0]}-{its[-1]}, mean validation success {100 * mean:.1f} %")
         paths = [args.run / "checkpoints" / f"iter_{i:06d}.pt" for i in its]
         args.out = args.out or args.run / f"avg_{its[0]}_{its[-1]}.pt"
     elif args.out is None or args.run is not None or args.curve is not None:

@@ -108,6 +108,17 @@ def test_best_window_is_the_best_mean_of_evenly_spaced_checkpoints():
         best_window(rows, 1)
 
 
+def test_two_curves_choose_on_their_mean():
+    from rgmt.training.averaging import best_window, mean_curve
+
+    nominal = [{"iteration": it, "success": s} for it, s in ((100, 0.9), (200, 0.9), (300, 0.5), (400, 0.5))]
+    perturbed = [{"iteration": it, "success": s} for it, s in ((100, 0.0), (200, 0.1), (300, 0.6), (400, 0.6), (500, 1.0))]
+    both = mean_curve([nominal, perturbed])
+    assert [r["iteration"] for r in both] == [100, 200, 300, 400]  # only where both were measured
+    assert both[0]["success"] == pytest.approx(0.45) and both[3]["success"] == pytest.approx(0.55)
+    assert best_window(nominal, 2) == [100, 200] and best_window(both, 2) == [300, 400]
+
+
 def test_average_recipe_chooses_its_window_on_the_validation_curve(smoke_checkpoint, tmp_path):
     from rgmt.training.averaging import average_checkpoints
 
@@ -121,6 +132,9 @@ def test_average_recipe_chooses_its_window_on_the_validation_curve(smoke_checkpo
     want = average_checkpoints([run / "checkpoints" / "iter_000001.pt", run / "checkpoints" / "iter_000002.pt"])
     assert avg["averaged"]["iterations"] == [1, 2]
     assert all(torch.equal(avg["actor"][k], v) for k, v in want["actor"].items())
+    hard = tmp_path / "hard.csv"
+    hard.write_text("iteration,samples,success\n1,10,0.0\n2,20,0.5\n")
+    assert recipe.main(["--best-window", "2", "--run", str(run), "--curve", str(curve), "--curve", str(hard), "--out", str(out)]) == 0
     for bad in (["--best-window", "3", "--run", str(run), "--curve", str(curve)],  # longer than the curve
                 ["--best-window", "2", "--run", str(run)],  # the run has no curve of its own
                 ["--best-window", "2", "--curve", str(curve)],  # no run to take checkpoints from

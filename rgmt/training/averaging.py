@@ -96,6 +96,15 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
     return out
 
 
+def mean_curve(curves: list[list[dict]], metric: str = "success") -> list[dict]:
+    """One curve whose ``metric`` at each iteration is the mean over ``curves`` (iterations that
+    every curve has): how a release chosen under two protocols at once (nominal and perturbed)
+    weighs them, equally."""
+    by_it = [{int(r["iteration"]): float(r[metric]) for r in c if metric in r} for c in curves]
+    common = sorted(set.intersection(*(set(b) for b in by_it))) if by_it else []
+    return [{"iteration": it, metric: sum(b[it] for b in by_it) / len(by_it)} for it in common]
+
+
 def best_window(curve: list[dict], size: int, metric: str = "success") -> list[int]:
     """Iterations of the ``size`` consecutive validation checkpoints with the highest mean ``metric``.
 
