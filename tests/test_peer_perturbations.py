@@ -185,3 +185,14 @@ def test_an_exported_policy_as_a_peer_on_rgmts_model_matches_the_env(tmp_path):
 
     with pytest.raises(PeerError, match="one_joint.xml: the model's hinge joints are not rgmt's 29"):
         RgmtOnnxPeer(RELEASE_ONNX, bad, lib)
+
+
+def test_model_gap_prints_a_row_per_variant(tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    from tests.scripts import REPO, load_script
+
+    mod = load_script(REPO / "benchmarks" / "model_gap.py", "bench_model_gap")
+    lib = MotionLibrary.from_clips([stand_clip(0.4)]).save(tmp_path / "stand.pt")
+    assert mod.main(["--onnx", RELEASE_ONNX, "--model", str(g1.default_model_path()), "--motions", str(lib)]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.endswith("s") and "%" in line]
+    assert [r.split("  ")[0].strip() for r in rows] == list(mod.VARIANTS)
