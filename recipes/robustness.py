@@ -158,10 +158,13 @@ def plot(doc: dict, path: Path) -> Path | None:
             if family not in r["families"]:
                 continue
             levels = list(r["families"][family])
-            ax.plot(range(len(levels)), [100 * r["families"][family][lv]["success"] for lv in levels], marker="o", label=name,
+            graded = [lv for lv in levels if lv != DEPLOY]  # the levels in order, a line; deploy apart, a star
+            ax.plot(range(len(graded)), [100 * r["families"][family][lv]["success"] for lv in graded], marker="o", label=name,
                     color=colors[name])
+            if DEPLOY in levels:
+                ax.plot([len(graded)], [100 * r["families"][family][DEPLOY]["success"]], marker="*", ms=10, ls="", color=colors[name])
             ax.axhline(100 * r["nominal"]["success"], ls=":", lw=0.8, color=colors[name])
-            ax.set_xticks(range(len(levels)), levels, fontsize=7)
+            ax.set_xticks(range(len(graded) + (DEPLOY in levels)), graded + [DEPLOY] * (DEPLOY in levels), fontsize=7)
         ax.set_title(family, fontsize=9)
         ax.set_ylim(-5, 105)
         ax.set_ylabel("success (%)", fontsize=8)
@@ -176,12 +179,40 @@ def plot(doc: dict, path: Path) -> Path | None:
     for ax in list(axes.flat)[panels:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle("success under each perturbation (dotted: nominal)", fontsize=10)
+    fig.suptitle("success under each perturbation (dotted: nominal; star: the deploy level)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def merge(docs: list[dict]) -> dict:
+    """One document from several runs of the recipe on the same motions: per policy the families
+    of all (a later run's level replaces an earlier one's), the first nominal and topple found."""
+    out = {"meta": {**docs[0]["meta"], "families": {}, "merged_from": len(docs)}, "policies": {}}
+    for doc in docs:
+        out["meta"]["families"].update(doc["meta"].get("families", {}))
+        if "topple" in doc["meta"]:
+            out["meta"].setdefault("topple", doc["meta"]["topple"])
+        for name, r in doc["policies"].items():
+            entry = out["policies"].setdefault(name, {"nominal": r["nominal"], "families": {}})
+            for family, levels in r["families"].items():
+                entry["families"].setdefault(family, {}).update(levels)
+            for key in ("topple", "topple_episodes"):
+                if key in r and key not in entry:
+                    entry[key] = r[key]
+    return out
+
+
+def write(doc: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "robustness.json").write_text(json.dumps(doc, indent=2))
+    text = table(doc)
+    (out / "table.txt").write_text(text)
+    png = plot(doc, out / "robustness.png")
+    print(text)
+    print(f"wrote {out / 'robustness.json'}, {out / 'table.txt'}" + (f", {png}" if png else ""))
 
 
 def main(argv=None) -> int:
@@ -207,8 +238,15 @@ def main(argv=None) -> int:
     p.add_argument("--peer-robot-model", default=None, metavar="XML", help="the model peers run on in the model family (default: rgmt's)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True)
+    p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                   help="only merge these robustness.json files (runs on the same motions) into --out's JSON, table and figure")
     add_peer_arguments(p)
     args = p.parse_args(argv)
+    if args.merge:
+        for path in args.merge:
+            require_file(path, "robustness JSON")
+        write(merge([json.loads(Path(f).read_text()) for f in args.merge]), Path(args.out))
+        return 0
     families = parse_families(args.perturb)
     push = parse_push(args.topple_push)
     if args.quick:
@@ -284,14 +322,7 @@ def main(argv=None) -> int:
             print(f"  topple: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
         doc["policies"][unit.name] = entry
     doc["meta"]["wall_s"] = round(time.perf_counter() - t0, 1)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "robustness.json").write_text(json.dumps(doc, indent=2))
-    text = table(doc)
-    (out / "table.txt").write_text(text)
-    png = plot(doc, out / "robustness.png")
-    print(text)
-    print(f"wrote {out / 'robustness.json'}, {out / 'table.txt'}" + (f", {png}" if png else ""))
+    write(doc, Path(args.out))
     return 0
 
 

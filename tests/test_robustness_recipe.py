@@ -77,3 +77,21 @@ def test_the_model_family_runs_an_export_on_another_model(robustness, tmp_path):
     assert release["families"]["model"][DEPLOY]["mpjpe_mm"] == pytest.approx(release["nominal"]["mpjpe_mm"], rel=0.05)
     assert zero["families"] == {}  # no export to run elsewhere
     assert "scene_g1.xml" in doc["meta"]["families"]["model"][DEPLOY]
+
+
+def test_merge_joins_runs_per_policy(robustness, tmp_path):
+    a = {"meta": {"families": {"push": {"deploy": "p"}}, "seeds": [0]},
+         "policies": {"x": {"nominal": {"success": 0.5, "mpjpe_mm": 50.0}, "families": {"push": {"deploy": {"success": 0.4, "mpjpe_mm": 51.0}}}}}}
+    b = {"meta": {"families": {"model": {"deploy": "m"}}, "topple": {"push_speed_mps": 2.0}},
+         "policies": {"x": {"nominal": {"success": 0.5, "mpjpe_mm": 50.0}, "families": {"model": {"deploy": {"success": 0.1, "mpjpe_mm": 90.0}}},
+                            "topple": {"fell": 1.0, "recovered": 0.0, "pushed": 3, "time_to_recover_s": float("nan"),
+                                       "resumed_mpjpe_mm": float("nan"), "fell_before_push": 0.0, "push_speed_mps": 2.0}}}}
+    files = []
+    for i, doc in enumerate((a, b)):
+        files.append(tmp_path / f"{i}.json")
+        files[-1].write_text(json.dumps(doc))
+    assert robustness.main(["--merge", *map(str, files), "--out", str(tmp_path / "both")]) == 0
+    doc = json.loads((tmp_path / "both" / "robustness.json").read_text())
+    assert list(doc["policies"]["x"]["families"]) == ["push", "model"] and doc["policies"]["x"]["topple"]["fell"] == 1.0
+    assert set(doc["meta"]["families"]) == {"push", "model"} and doc["meta"]["topple"]["push_speed_mps"] == 2.0
+    assert (tmp_path / "both" / "robustness.png").stat().st_size > 0
