@@ -14,7 +14,8 @@ same way (``rgmt.evaluation.peers.conditions``).
 
 ``topple`` (in the default families) is the push-fall-get-up test (``rgmt.evaluation.topple``):
 one lateral kick of ``--topple-push`` m/s at 2 s, then whether the robot fell, got up within 5 s
-and resumed tracking. ``--topple-push auto`` (default) calibrates it: the smallest speed of
+and resumed tracking; once with the reference playing on (``topple``), once with it held while
+the robot is down (``topple_held``). ``--topple-push auto`` (default) calibrates it: the smallest speed of
 ``topple.LADDER`` that topples the first policy given in 80 % of its episodes (2 segments per
 clip, the first seed), then the same speed for every policy.
 
@@ -126,11 +127,12 @@ def table(doc: dict) -> str:
         for family, levels in r["families"].items():
             for level, agg in levels.items():
                 lines.append(f"  {family:<16} {level:<12} {100 * agg['success']:>6.1f} %  {agg['mpjpe_mm']:>6.1f} mm")
-        t = r.get("topple")
-        if t:
-            lines.append(f"  {'topple':<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % of {t['pushed']}, "
-                         f"got up {100 * t['recovered']:.0f} % of those (in {t['time_to_recover_s']:.2f} s), "
-                         f"resumed E_MPJPE {t['resumed_mpjpe_mm']:.1f} mm; fell before the push {100 * t['fell_before_push']:.0f} %")
+        for key in ("topple", "topple_held"):
+            t = r.get(key)
+            if t:
+                lines.append(f"  {key:<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % of {t['pushed']}, "
+                             f"got up {100 * t['recovered']:.0f} % of those (in {t['time_to_recover_s']:.2f} s), "
+                             f"resumed E_MPJPE {t['resumed_mpjpe_mm']:.1f} mm; fell before the push {100 * t['fell_before_push']:.0f} %")
         lines.append("")
     return "\n".join(lines)
 
@@ -170,10 +172,13 @@ def plot(doc: dict, path: Path) -> Path | None:
         ax.set_ylabel("success (%)", fontsize=8)
     if toppled:
         ax = axes.flat[len(families)]
+        share = lambda v: 100 * v if v == v else 0.0  # noqa: E731  (NaN: no falls, nothing got up)
         for k, (name, t) in enumerate(toppled.items()):
-            vals = [100 * t["fell"], 100 * (t["recovered"] if t["recovered"] == t["recovered"] else 0.0)]
-            ax.bar([k * 3, k * 3 + 1], vals, color=colors[name], label=name)
-        ax.set_xticks([k * 3 + d for k in range(len(toppled)) for d in (0, 1)], ["fell", "got up"] * len(toppled), fontsize=7)
+            held = policies[name].get("topple_held") or {}
+            vals = [share(t["fell"]), share(t["recovered"]), share(held.get("recovered", float("nan")))]
+            ax.bar([k * 4, k * 4 + 1, k * 4 + 2], vals, color=colors[name], label=name)
+        ax.set_xticks([k * 4 + d for k in range(len(toppled)) for d in (0, 1, 2)], ["fell", "got up", "held ref"] * len(toppled),
+                      fontsize=6)
         ax.set_title(f"topple ({next(iter(toppled.values()))['push_speed_mps']:g} m/s kick): share of pushed / of falls", fontsize=8)
         ax.set_ylim(0, 105)
     for ax in list(axes.flat)[panels:]:
@@ -199,7 +204,7 @@ def merge(docs: list[dict]) -> dict:
             entry = out["policies"].setdefault(name, {"nominal": r["nominal"], "families": {}})
             for family, levels in r["families"].items():
                 entry["families"].setdefault(family, {}).update(levels)
-            for key in ("topple", "topple_episodes"):
+            for key in ("topple", "topple_episodes", "topple_held", "topple_held_episodes"):
                 if key in r and key not in entry:
                     entry[key] = r[key]
     return out
@@ -316,10 +321,11 @@ def main(argv=None) -> int:
                 entry["families"][MODEL] = {DEPLOY: agg}
                 print(f"  model deploy: {100 * agg['success']:.1f} % / {agg['mpjpe_mm']:.1f} mm", flush=True)
         if topple_cfg is not None:
-            result = unit.topple(topple_cfg)
-            entry["topple"] = {k: v for k, v in result.items() if k != "episodes_detail"}
-            entry["topple_episodes"] = result["episodes_detail"]
-            print(f"  topple: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
+            for key, cfg in (("topple", topple_cfg), ("topple_held", replace(topple_cfg, hold_reference=True))):
+                result = unit.topple(cfg)
+                entry[key] = {k: v for k, v in result.items() if k != "episodes_detail"}
+                entry[key + "_episodes"] = result["episodes_detail"]
+                print(f"  {key}: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
         doc["policies"][unit.name] = entry
     doc["meta"]["wall_s"] = round(time.perf_counter() - t0, 1)
     write(doc, Path(args.out))

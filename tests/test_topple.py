@@ -106,3 +106,53 @@ def test_the_same_kick_topples_a_peer_in_its_own_simulation(stand):
     assert {d["side"] for d in r["episodes_detail"]} <= {"left", "right"}
     gentle = topple_peer(_Held(), stand, ToppleConfig(**{**SHORT.__dict__, "push_speed": 0.05}))
     assert max(_fall_times(r)) < 0.4 < min(_fall_times(gentle))
+
+
+def test_a_held_reference_stays_at_the_fall_frame_until_the_robot_is_up(stand):
+    """With hold_reference the reference stops at the fall and plays on once the robot is up; in
+    the peer's simulation the same (a walking reference: its root moves while it plays)."""
+    from rgmt.evaluation.probe import RolloutProbe
+    from rgmt.evaluation.topple import ToppleProbe
+
+    probe = ToppleProbe(2, ToppleConfig(push_at_s=0.1, hold_reference=True), FPS, root=0, seed=0)
+    assert isinstance(probe, RolloutProbe)
+    body = torch.zeros(2, 1, 3, dtype=torch.float64)
+    ref = body.clone()
+    quat = torch.tensor([[1.0, 0, 0, 0]] * 2, dtype=torch.float64)
+    probe.observe(10, body, ref, quat)
+    assert not probe.hold(10).any()
+    down = body.clone()
+    down[0, 0, 2] = -0.5
+    probe.observe(11, down, ref, quat)
+    assert probe.hold(11).tolist() == [True, False]
+    probe.observe(12, down, ref, quat)
+    assert probe.hold(12).tolist() == [True, False]
+    probe.observe(13, body, ref, quat)  # up again: the reference plays on
+    assert probe.hold(13).tolist() == [False, False]
+    plays_on = ToppleProbe(2, ToppleConfig(push_at_s=0.1), FPS, root=0, seed=0)
+    plays_on.observe(11, down, ref, quat)
+    assert plays_on.hold(11) is None
+
+
+def test_topple_with_a_held_reference_runs_in_both_simulations(stand):
+    held = ToppleConfig(**{**SHORT.__dict__, "hold_reference": True})
+    r = topple_policy(ZeroResidualPolicy(), stand, G1TrackingEnvConfig(), TransformsConfig(), held)
+    p = topple_peer(_Held(), stand, held)
+    assert r["fell"] == p["fell"] == 1.0 and r["episodes"] == p["episodes"] == 2
+
+
+def test_the_envs_hold_reference_stops_only_the_held_frames(stand):
+    from rgmt.envs import G1TrackingEnv
+
+    env = G1TrackingEnv(stand, num_envs=3, seed=0)
+    td = env.reset()
+    start = env.frame.clone()
+    env.hold_reference(torch.tensor([True, False, True]))
+    for _ in range(3):
+        td["action"] = torch.zeros(3, 29)
+        td = env.step(td)["next"].clone()
+    assert (env.frame[[0, 2]] == start[[0, 2]]).all() and env.frame[1] == start[1] + 3
+    env.hold_reference(torch.zeros(3, dtype=torch.bool))
+    td["action"] = torch.zeros(3, 29)
+    env.step(td)
+    assert (env.frame[[0, 2]] == start[[0, 2]] + 1).all()

@@ -149,6 +149,7 @@ class G1TrackingEnv(EnvBase):
         self._target_history = z(n, hi + 1, g1.NUM_JOINTS) if hi > 0 else None
         self._env_index = torch.arange(n, device=dev)
         self.recovering = z(n, dtype=torch.bool)
+        self.reference_held = z(n, dtype=torch.bool)  # hold_reference: the frame stays while set
         self.recovery_env = z(n, dtype=torch.bool)
         self.recovery_steps = z(n, dtype=torch.long)
         self.assist_magnitude = z(n)
@@ -268,6 +269,7 @@ class G1TrackingEnv(EnvBase):
         self.clip[ids], self.frame[ids] = clip, frame
         self.start_clip[ids], self.start_frame[ids] = clip, frame
         self.episode_step[ids] = 0
+        self.reference_held[ids] = False
         self.last_action[ids] = 0.0
         ref = self._reference(clip, frame)
         if self._target_history is not None:
@@ -339,7 +341,7 @@ class G1TrackingEnv(EnvBase):
         state = self.sim.state
         # advance the reference; recovery envs hold their frame until they have stood up
         self.episode_step += 1
-        self.frame = torch.where(self.recovering, self.frame, self.frame + 1)
+        self.frame = torch.where(self.recovering | self.reference_held, self.frame, self.frame + 1)
         ref = self._reference(self.clip, self.frame)
         robot_kp, ref_kp = self._robot_keypoints(state), self._ref_keypoints(ref)
 
@@ -467,6 +469,12 @@ class G1TrackingEnv(EnvBase):
     def set_assist_scale(self, scale: float) -> None:
         """Anneal factor of the fall-recovery assist force (1 at the start of training → ~0)."""
         self.assist_scale = float(scale)
+
+    def hold_reference(self, mask: Tensor) -> None:
+        """From the next step on, the reference of the envs in ``mask`` [N] stays at its frame, and
+        the others' moves on (until the next call or reset): what a motion source gives that pauses
+        while the robot is down (the topple test's ``hold_reference``)."""
+        self.reference_held = mask.to(device=self.device, dtype=torch.bool).reshape(self.num_envs).clone()
 
     def set_recovery_scale(self, scale: float) -> None:
         """Factor on ``FallRecoveryConfig.probability`` for the coming resets (curriculum; 1 = the paper's)."""

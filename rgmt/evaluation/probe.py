@@ -9,7 +9,9 @@ both kinds of policy the same way:
   the world frame, angular in the body frame, MuJoCo's free-joint convention) added to the state,
   or None;
 * ``observe(t, body_pos, ref_body_pos, root_quat)`` after it: the bodies of robot and reference
-  (the library's body order, world frame) and the robot's root quaternion (wxyz), CPU float64.
+  (the library's body order, world frame) and the robot's root quaternion (wxyz), CPU float64;
+* ``hold(t)`` after that: the episodes ``[n]`` (bool) whose reference stays at its frame during
+  the next control step (a motion source that pauses), or None for none.
 
 With ``keep_fallen`` the rollout goes on simulating episodes past the paper's fall criterion
 (the protocol's metrics still stop at the fall).
@@ -17,16 +19,19 @@ With ``keep_fallen`` the rollout goes on simulating episodes past the paper's fa
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from torch import Tensor
 
 __all__ = ["RolloutProbe"]
 
 
+@runtime_checkable
 class RolloutProbe(Protocol):
     keep_fallen: bool
 
     def kick(self, t: int, root_quat: Tensor) -> Tensor | None: ...
 
     def observe(self, t: int, body_pos: Tensor, ref_body_pos: Tensor, root_quat: Tensor) -> None: ...
+
+    def hold(self, t: int) -> Tensor | None: ...

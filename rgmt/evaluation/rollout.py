@@ -177,6 +177,9 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                 errors.add(bp, rp, valid, bq, rq)
                 if probe is not None:
                     probe.observe(t, *(x.to("cpu", torch.float64) for x in (bp, rp, bq)))
+                    held = probe.hold(t)
+                    if held is not None:
+                        base.hold_reference(held)
                 td = step_mdp(td)
                 if bar is not None:
                     bar.update(1)

@@ -14,6 +14,10 @@ is read from the frames it leaves:
   ``stay_up_s``; *time to get up* runs from the fall to the first frame of that stretch;
 * **resumed E_MPJPE**: the mean root-relative body error over the ``resumed_s`` after getting up.
 
+With ``hold_reference`` the reference stays at the frame of the fall while the robot is down and
+plays on from there once it is up (by the criterion above, without the stay), as a motion source
+that pauses on a fall would give it, and as rgmt's fall-recovery training holds it.
+
 The push size is one number for every policy compared. The robustness recipe finds it by
 calibration (:func:`calibrate`): the smallest speed on a ladder that topples the first policy
 given in at least ``target`` of its episodes. The zero-residual policy is no yardstick for it:
@@ -54,6 +58,9 @@ class ToppleConfig:
     stay_up_s: float = 0.5  # up for this long counts as up (not one frame of a bounce)
     resumed_s: float = 2.0
     upright_tilt_rad: float = 0.5  # pelvis z axis within this of vertical (29 deg)
+    # the reference stays at the frame of the fall until the robot is up again, then plays on (a
+    # motion source that pauses while the robot is down; rgmt's fall-recovery training holds it too)
+    hold_reference: bool = False
     fall_height: float = 0.2  # m, the paper's criterion
     segment_s: float = 10.0  # episode starts: the protocol's segment starts
     seeds: tuple[int, ...] = (0,)
@@ -87,6 +94,9 @@ class ToppleProbe:
         g = torch.Generator().manual_seed(int(seed))
         self.side = torch.where(torch.rand(n, generator=g) < 0.5, -1.0, 1.0).double()  # +1: to the robot's left
         self.height_error, self.tilt, self.mpjpe = [], [], []
+        self._before = torch.zeros(n, dtype=torch.bool)  # fell before the push
+        self._down = torch.zeros(n, dtype=torch.bool)  # fell after it and not up yet (online, for hold)
+        self._fell = torch.zeros(n, dtype=torch.bool)
 
     def kick(self, t: int, root_quat: Tensor) -> Tensor | None:
         if t != self.push_step:
@@ -101,6 +111,16 @@ class ToppleProbe:
         self.height_error.append((body_pos[:, r, 2] - ref_body_pos[:, r, 2]).abs())
         self.tilt.append(_tilt(root_quat))
         self.mpjpe.append(metrics.mpjpe(body_pos[None], ref_body_pos[None], root=r)[0])
+        down = self.height_error[-1] > self.cfg.fall_height
+        if t < self.push_step:
+            self._before |= down
+            return
+        new = down & ~self._before & ~self._fell
+        self._fell |= new
+        self._down = (self._down | new) & ~(~down & (self.tilt[-1] < self.cfg.upright_tilt_rad))
+
+    def hold(self, t: int) -> Tensor | None:
+        return self._down.clone() if self.cfg.hold_reference else None
 
     def rows(self, segs: list[Segment], seed: int) -> list[dict]:
         out = topple_outcomes(torch.stack(self.height_error).numpy(), torch.stack(self.tilt).numpy(),

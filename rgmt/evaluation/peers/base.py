@@ -247,6 +247,8 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
     alive = np.ones(n, dtype=bool)
     success = np.ones(n, dtype=bool)
     errors = metrics.SegmentErrors(*positions(start)[:2], kp, root)
+    frame = start.clone()  # the reference frame current in each episode (a probe may hold it)
+    held = torch.zeros(n, dtype=torch.bool, device=library.device)
     horizon = int(steps.max())
     bar = None
     if progress:
@@ -264,7 +266,7 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
                 for i in rows if kick is not None else ():
                     datas[i].qvel[:6] += kick[i].numpy()
             idx = torch.from_numpy(rows).to(library.device)
-            ref = ReferenceFrames.gather(library, clip[idx], start[idx] + t, noise)
+            ref = ReferenceFrames.gather(library, clip[idx], frame[idx], noise)
             ref_obs = peer.reference_observation(ref)
             for _ in range(peer.policy_per_reference):
                 qp = np.stack([datas[i].qpos for i in rows])
@@ -287,11 +289,14 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
             for i in rows:
                 broken[i] = _unstable(datas[i])
                 mujoco.mj_kinematics(model, datas[i])  # body poses of the state reached, not of the last step's start
-            bp, rp, bq, rq = positions(start + t + 1)
+            frame = torch.where(held, frame, frame + 1)
+            bp, rp, bq, rq = positions(frame)
             if probe is not None:
                 probe.observe(t, bp, rp, bq)
+                h = probe.hold(t)
+                held = held if h is None else h.to(held)
             root_now = torch.from_numpy(np.stack([d.qpos[:3] for d in datas]))
-            ref_root = library.get(clip, start + t + 1, keys=("root_pos",))["root_pos"].to("cpu", torch.float64)
+            ref_root = library.get(clip, frame, keys=("root_pos",))["root_pos"].to("cpu", torch.float64)
             fallen = fell(root_now, ref_root).numpy() | broken
             in_seg = t < steps
             success &= ~(fallen & alive & in_seg)
