@@ -25,7 +25,10 @@ already holds. For each recipe (``--recipes``, default all five), in order:
 
 When every run is scored, ``ROOT/table.md`` holds the comparison in the paper's layout (success and
 E_MPJPE, mean ± std over the scoring seeds, clean / noise 100 % / noise 200 % / crouching
-segments), with each pick's window, samples and hours. Steps 2-4 need the motions of
+segments), with each pick's window, samples and hours. ``--release-to DIR`` then releases each
+run's pick at equal samples as ``DIR/<recipe>/`` (``recipes/release.py --skip-evaluation``: the
+actor and its config, the ONNX export and a card) and writes ``DIR/README.md`` with the table and
+each run's training command. Steps 2-4 need the motions of
 ``--validation`` never to have been trained on: they choose and score the picks.
 """
 
@@ -162,7 +165,27 @@ def plan(root: Path, args, extra: list[str]) -> list[Step]:
                     steps.append(Step(recipe, "score", (
                         str(HERE / "evaluate.py"), "--checkpoint", str(out), "--motions", *args.validation,
                         "--seeds", str(args.score_seeds), "--first-seed", "2", "--quiet", *flags, "--out", str(folder)), f"{pick}, {score}"))
+    if args.release_to is not None and not steps:
+        for recipe in args.recipes:
+            if not (args.release_to / recipe / "policy.pt").is_file():
+                steps.append(Step(recipe, "release", (
+                    str(HERE / "release.py"), "--checkpoint", str(root / recipe / "pick_equal_samples.pt"),
+                    "--out", str(args.release_to / recipe), "--skip-evaluation", "--overwrite-card"), "the pick at equal samples"))
     return steps
+
+
+def release_readme(root: Path, recipes, table: str, preset: str) -> str:
+    """``--release-to``'s README: the table, then each run's training command (from its config)."""
+    lines = ["# The ablation study's picks", "",
+             "Each folder holds one recipe's pick at equal samples (the mean of its best six consecutive validated "
+             "checkpoints), released with `recipes/release.py --skip-evaluation`: `policy.pt` loads wherever a recipe "
+             "takes `--checkpoint`. How they compare:", "", table, "## How each was trained", ""]
+    for recipe in recipes:
+        cfg = json.loads((root / recipe / "config.json").read_text()) if (root / recipe / "config.json").is_file() else {}
+        run = cfg.get("run", {})
+        lines += [f"- `{recipe}`: `python recipes/{recipe}.py --preset {preset} "
+                  f"--motions {' '.join(run.get('motions', []))} --run.iterations {run.get('iterations', '?')}`"]
+    return "\n".join(lines) + "\n"
 
 
 def write_equal_hours_curves(root: Path, recipes, hours: float) -> None:
@@ -258,6 +281,8 @@ def main(argv=None) -> int:
     p.add_argument("--every", type=int, default=100, help="checkpoint and validation interval (iterations)")
     p.add_argument("--window", type=int, default=6, help="checkpoints averaged into a pick")
     p.add_argument("--score-seeds", type=int, default=4, help="fresh noise seeds (from 2) that score a pick")
+    p.add_argument("--release-to", type=Path, default=None, metavar="DIR",
+                   help="after the table: release each pick at equal samples as DIR/<recipe>/ and write DIR/README.md")
     p.add_argument("--dry-run", action="store_true", help="print the steps still to run and stop")
     args = p.parse_args(argv)
     if args.iterations < args.every * args.window:
@@ -293,6 +318,9 @@ def main(argv=None) -> int:
     (root / "table.md").write_text(table)
     print(table)
     print(f"wrote {root / 'table.md'}")
+    if args.release_to is not None:
+        (args.release_to / "README.md").write_text(release_readme(root, args.recipes, table, args.preset))
+        print(f"wrote {args.release_to / 'README.md'}")
     return 0
 
 

@@ -21,7 +21,7 @@ def study():
 
 def args_for(study, **kw):
     a = dict(motions=["walks.json:train"], validation=["walks.json:validation"], iterations=600, preset="corpus_cpu",
-             recipes=list(study.RECIPES), every=100, window=3, score_seeds=4)
+             recipes=list(study.RECIPES), every=100, window=3, score_seeds=4, release_to=None)
     a.update(kw)
     return argparse.Namespace(**a)
 
@@ -165,11 +165,19 @@ def test_the_study_runs_end_to_end_at_smoke_scale(tmp_path):
            "--motions", str(shared / "lafan1_g1" / "walk1_subject1.csv") + "[0:600]",
            "--validation", str(shared / "lafan1_g1" / "walk2_subject3.csv") + "[0:300]",
            "--preset", "smoke", "--iterations", "2", "--every", "1", "--window", "2", "--score-seeds", "1",
-           "--recipes", "train_full", "train_mlp_baseline", "--", "--run.logger", "csv", "--run.progress", "false"]
+           "--recipes", "train_full", "train_mlp_baseline", "--release-to", str(tmp_path / "released"),
+           "--", "--run.logger", "csv", "--run.progress", "false"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
     table = (root / "table.md").read_text()
     assert "full model (`train_full`)" in table and "At equal training hours" in table
+    readme = (tmp_path / "released" / "README.md").read_text()
+    assert table in readme and "python recipes/train_mlp_baseline.py" in readme
+    from rgmt.evaluation import load_checkpoint_policy
+
+    for recipe in ("train_full", "train_mlp_baseline"):
+        policy = tmp_path / "released" / recipe / "policy.pt"
+        assert policy.stat().st_size < 2e6 and load_checkpoint_policy(policy).actor is not None
     sep = cmd.index("--")
     again = subprocess.run([*cmd[:sep], "--dry-run", *cmd[sep:]], capture_output=True, text=True, timeout=300)
     assert "nothing left to run" in again.stdout
