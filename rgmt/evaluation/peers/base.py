@@ -123,10 +123,16 @@ class Peer(ABC):
         """One policy call for envs ``rows``: the controls [R, nu] to hold for one policy period."""
 
     def pose_ctrl(self, joint_pos: np.ndarray) -> np.ndarray:
-        """The controls [N, nu] that hold the joints at ``joint_pos`` [N, 29] (what the motors hold
-        before a late first command arrives, under action latency)."""
-        raise NotImplementedError(f"peer {self.name!r} does not say which controls hold a pose (Peer.pose_ctrl), "
-                                  "so it cannot be run under action latency")
+        """The controls [N, nu] that hold the joints at ``joint_pos`` [N, 29]: a peer's act() for
+        joint targets, and what the motors hold before a late first command arrives. The default
+        serves a peer whose PD is in its actuators (``self.actuators`` from :func:`pd_actuated_model`)."""
+        actuators = getattr(self, "actuators", None)
+        if actuators is None:
+            raise NotImplementedError(f"peer {self.name!r} does not say which controls hold a pose (Peer.pose_ctrl), "
+                                      "so it cannot be run under action latency")
+        ctrl = np.empty((len(joint_pos), self.model.nu))
+        ctrl[:, actuators] = joint_pos
+        return ctrl
 
     def physics(self, data: mujoco.MjData, ctrl: np.ndarray) -> None:
         """One policy period of physics with ``ctrl`` held (override for a control law that needs

@@ -75,19 +75,14 @@ class RgmtOnnxPeer(Peer):
 
     def act(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, reference_obs: np.ndarray) -> np.ndarray:
         W = 2 * self.meta.window_half_length + 1
-        ctrl = np.empty((len(rows), self.model.nu))
+        targets = np.empty((len(rows), len(self.actuators)))
         for j, i in enumerate(rows):
             r = reference_obs[j]
             window, mask = r[: W * 38].reshape(W, 38), r[W * 38 : W * 39] > 0.5
             q_ref, ref_quat = r[W * 39 : W * 39 + 29], r[W * 39 + 29 :]
             target, _, _ = self.episodes[i].step(qpos[j, 3:7], qvel[j, 3:6], qpos[j, 7:], qvel[j, 6:], (window, mask, q_ref, ref_quat))
-            ctrl[j, self.actuators] = target
-        return ctrl
-
-    def pose_ctrl(self, joint_pos: np.ndarray) -> np.ndarray:
-        ctrl = np.empty((len(joint_pos), self.model.nu))
-        ctrl[:, self.actuators] = joint_pos
-        return ctrl
+            targets[j] = target
+        return self.pose_ctrl(targets)
 
     def describe(self) -> dict:
         return {**super().describe(), "onnx": self.onnx_path, "model": self.model_path}

@@ -237,15 +237,7 @@ class Twist2(Peer):
         (raw,) = self.session.run([self._out], {self._in: obs})
         self.obs.push(rows, obs, raw)
         c = self.config
-        target = self.obs.default_q + c.action_scale * np.clip(raw, -c.action_clip, c.action_clip)
-        ctrl = np.empty((len(rows), self.model.nu))
-        ctrl[:, self.actuators] = target
-        return ctrl
-
-    def pose_ctrl(self, joint_pos: np.ndarray) -> np.ndarray:
-        ctrl = np.empty((len(joint_pos), self.model.nu))
-        ctrl[:, self.actuators] = joint_pos
-        return ctrl
+        return self.pose_ctrl(self.obs.default_q + c.action_scale * np.clip(raw, -c.action_clip, c.action_clip))
 
     def describe(self) -> dict:
         return {**super().describe(), "onnx": self.onnx_path, "model": self.model_path, "config": dataclasses.asdict(self.config)}
