@@ -331,6 +331,41 @@ def test_recovery_starts_phase_in_and_reach_the_paper_probability():
     g1env.close()
 
 
+def test_latency_phases_in_on_the_env_and_the_observation_delay():
+    """The latency curriculum sets one share on the env's action delay and on every ObservationDelay
+    of the stack (found inside Compose); at share 0 no reset draws a delay, at 1 the full range."""
+    from tensordict import TensorDict
+    from torchrl.envs.transforms import Compose
+
+    from rgmt.envs import G1TrackingEnv, G1TrackingEnvConfig
+    from rgmt.transforms import ObservationDelay
+
+    cur = FallRecoveryCurriculum(CurriculumConfig(latency_start_progress=0.2, latency_full_progress=0.6))
+    cfg = G1TrackingEnvConfig()
+    cfg.action_delay_steps = (0, 1)
+    g1env = G1TrackingEnv(None, num_envs=256, config=cfg, seed=0)
+    delay = ObservationDelay((0, 1), seed=0)
+    stack = Compose(Compose(delay))
+    seen = [cur.update(p, g1env, stack)["curriculum/latency_scale"] for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
+    assert seen == pytest.approx([0.0, 0.0, 0.5, 1.0, 1.0])
+    obs = TensorDict({"actor_proprio": torch.zeros(256, 6 + 3 * 29)}, batch_size=[256])
+    for share, lo_hi in ((0.0, (0.0, 0.0)), (0.25, (0.05, 0.2)), (1.0, (0.4, 0.6))):
+        cur.latency_scale = share
+        g1env.set_latency_scale(share)
+        delay.set_latency_scale(share)
+        g1env.reset()
+        delay._reset(None, obs)
+        for drawn in (g1env.action_delay, delay.delay):
+            assert lo_hi[0] <= float(drawn.float().mean()) <= lo_hi[1]  # U{0,1} for a share: mean share / 2
+    # resumed runs get the scale back
+    cur2 = FallRecoveryCurriculum(CurriculumConfig())
+    cur2.load_state_dict(cur.state_dict())
+    assert cur2.latency_scale == 1.0
+    with pytest.raises(ValueError, match="latency share"):
+        g1env.set_latency_scale(1.5)
+    g1env.close()
+
+
 def test_config_overrides_reach_the_components(tmp_path):
     cfg, _ = parse_config(smoke_args(tmp_path, "--ppo.lr", "3e-4", "--env.reward.body_pos_sigma", "0.25",
                                      "--model.n_embd", "16", "--ppo.adaptive_lr", "false", "--run.num_envs", "3",

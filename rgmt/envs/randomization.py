@@ -44,6 +44,23 @@ def draw_model_randomization(cfg: DomainRandomizationConfig, n: int, nbody: int,
     )
 
 
+def draw_latency(k: int, lo: int, hi: int, share: float = 1.0, *, device=None, generator: torch.Generator | None = None) -> Tensor:
+    """``k`` per-env delays in control steps: ``U{lo..hi}`` for a ``share`` of them, ``lo`` for the rest.
+
+    ``share`` is the latency curriculum's phase-in (:class:`rgmt.objectives.CurriculumConfig`): a
+    policy fine-tuned at once under a full step of latency each way lost most of its tracking
+    (``docs/results/robustness.md``). At ``share == 1`` it draws exactly what ``torch.randint`` alone
+    would, so runs without the curriculum keep their random streams.
+    """
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"latency share must be in [0, 1], got {share}")
+    d = torch.randint(lo, hi + 1, (k,), device=device, generator=generator)
+    if share < 1.0 and hi > lo:
+        late = torch.rand(k, device=device, generator=generator) < share
+        d = torch.where(late, d, torch.full_like(d, lo))
+    return d
+
+
 def drawn_values(params: ModelRandomization) -> dict[str, np.ndarray]:
     """The drawn values by their config names (numpy), for reports."""
     return {k: getattr(params, f).cpu().numpy() for k, f in (

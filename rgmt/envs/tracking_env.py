@@ -33,7 +33,7 @@ from rgmt.envs import observations as obs_terms
 from rgmt.envs import rewards as rew
 from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
-from rgmt.envs.randomization import DomainRandomizer
+from rgmt.envs.randomization import DomainRandomizer, draw_latency
 from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.errors import IncompatiblePolicyError
@@ -155,6 +155,7 @@ class G1TrackingEnv(EnvBase):
         self.assist_magnitude = z(n)
         self.assist_scale = 1.0  # set by the curriculum (trainer) from training progress
         self.recovery_scale = 1.0  # factor on the fall-recovery probability (curriculum)
+        self.latency_scale = 1.0  # share of resets that draw an action delay (latency curriculum)
         self.sampler = make_start_sampler(lib, cfg.reset)
         self._make_specs()
 
@@ -274,7 +275,7 @@ class G1TrackingEnv(EnvBase):
         ref = self._reference(clip, frame)
         if self._target_history is not None:
             lo, hi = (int(v) for v in cfg.action_delay_steps)
-            self.action_delay[ids] = torch.randint(lo, hi + 1, (k,), device=self.device, generator=self._rng)
+            self.action_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng)
             # until the first targets arrive the motors hold the start's reference pose (a = 0)
             self._target_history[ids] = ref["joint_pos"][:, None, :]
         root_ref_pos, root_ref_quat = ref["root_pos"], ref["root_quat"]
@@ -481,6 +482,13 @@ class G1TrackingEnv(EnvBase):
         if not 0.0 <= scale <= 1.0:
             raise ValueError(f"recovery scale must be in [0, 1], got {scale}")
         self.recovery_scale = float(scale)
+
+    def set_latency_scale(self, share: float) -> None:
+        """Share of the coming resets whose action delay is drawn from ``action_delay_steps``; the
+        rest get its lower end (latency curriculum; 1 = all)."""
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"latency share must be in [0, 1], got {share}")
+        self.latency_scale = float(share)
 
     def config_dict(self) -> dict:
         return asdict(self.config)

@@ -311,7 +311,7 @@ class Trainer:
         try:
             while self.iteration < end:
                 progress = self.iteration / max(1, total)
-                scalars = self.curriculum.update(progress, self.base_env)
+                scalars = self.curriculum.update(progress, self.base_env, getattr(self.env, "transform", None))
                 scalars["ppo/target_kl"] = self.lr_schedule.set_progress(progress)
                 t0 = time.perf_counter()
                 batch = to_learner(next(collector_iter), self.placement)

@@ -18,6 +18,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from rgmt import keys as K
+from rgmt.envs.randomization import draw_latency
 from rgmt.transforms.observation_noise import SeededNoise
 
 __all__ = ["ObservationDelay"]
@@ -47,6 +48,7 @@ class ObservationDelay(SeededNoise, Transform):
         self.reset_key = reset_key
         self.__dict__["_ring"] = None  # [N, hi + 1, D], newest first
         self.__dict__["_delay"] = None  # [N] long
+        self.share = 1.0  # share of resets that draw a delay; the rest get lo (latency curriculum)
         self._init_seed(seed)
 
     @property
@@ -54,10 +56,17 @@ class ObservationDelay(SeededNoise, Transform):
         """The current per-env delays [N] (control steps), or None before the first reset."""
         return self.__dict__["_delay"]
 
+    def set_latency_scale(self, share: float) -> None:
+        """Share of the coming resets whose delay is drawn in ``[lo, hi]``; the rest get ``lo``
+        (the latency curriculum calls it, as it does the env's action delay)."""
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"latency share must be in [0, 1], got {share}")
+        self.share = float(share)
+
     def _draw(self, n: int, like: torch.Tensor) -> torch.Tensor:
         if self.lo == self.hi:
             return torch.full((n,), self.lo, dtype=torch.long, device=like.device)
-        return torch.randint(self.lo, self.hi + 1, (n,), device=like.device, generator=self._generator(like.device))
+        return draw_latency(n, self.lo, self.hi, self.share, device=like.device, generator=self._generator(like.device))
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         obs = tensordict_reset.get(self.in_keys[0], None)
