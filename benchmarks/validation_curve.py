@@ -16,8 +16,9 @@ Each row also has the success on the upright and on the crouching segments apart
 (:func:`rgmt.evaluation.falls.segment_kinds`): the pelvis staying above 0.6 m or not.
 ``--perturb FAMILY[:LEVEL]`` measures the curve under a named perturbation
 (``rgmt.evaluation.perturbations``; ``combined``: every family at its deploy level at once), the
-robust release's second curve. ``OUT/protocol.json`` records what the rows were measured on
-(clips and their frames, segment length, seeds, perturbation): a rerun on other motions or another protocol into the same folder is refused
+robust release's second curve. The reference commands are clean (no command noise) unless the
+perturbation adds some, whatever the run trained with. ``OUT/protocol.json`` records what the rows were measured on
+(clips and their frames, segment length, seeds, perturbation, commands): a rerun on other motions or another protocol into the same folder is refused
 rather than mixed into one curve. Writes ``OUT/curve.csv`` and ``OUT/curve.png``.
 """
 
@@ -30,6 +31,10 @@ import math
 import re
 import sys
 from pathlib import Path
+
+# the reference commands of every curve: no command noise unless --perturb sets some, whatever the
+# run was trained with, so that curves of runs trained with and without it compare
+CLEAN = "clean"
 
 FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg",
           "upright_success", "crouching_success")
@@ -82,7 +87,7 @@ def protocol(library, motions: list[str], segment_s: float, seeds: int, perturb:
     ``--motions``, which may name the same files another way), the segment length, the seeds and
     the perturbation (None: nominal)."""
     return {"clips": {c.name: c.num_frames for c in library.clips}, "segment_s": float(segment_s), "seeds": int(seeds),
-            "motions": list(motions), "perturbation": perturb}
+            "motions": list(motions), "perturbation": perturb, "commands": CLEAN}
 
 
 def parse_perturb(text: str | None):
@@ -98,15 +103,22 @@ def parse_perturb(text: str | None):
         raise SystemExit(f"--perturb {text}: {err.args[0]}") from None
 
 
-def check_protocol(path: Path, current: dict, has_rows: bool) -> None:
-    """Refuse to extend ``OUT`` measured on another protocol; record the protocol on first use."""
+def check_protocol(path: Path, current: dict, has_rows: bool, trained_command_noise: float = 0.0) -> None:
+    """Refuse to extend ``OUT`` measured on another protocol; record the protocol on first use.
+
+    Curves from before ``"commands"`` was recorded ran the commands at the run's training noise
+    level: the same protocol as clean commands only where that level is 0 (``trained_command_noise``).
+    """
     if not path.is_file():
         if has_rows:  # a folder from before protocol.json: its rows are taken as measured on this one
             print(f"{path.parent}: no protocol.json beside curve.csv; recording this run's protocol for its rows")
         path.write_text(json.dumps(current, indent=2))
         return
     saved = json.loads(path.read_text())
-    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation") if saved.get(k) != current[k]]
+    if "commands" not in saved and trained_command_noise == 0.0:
+        saved["commands"] = CLEAN
+        path.write_text(json.dumps(saved, indent=2))
+    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation", "commands") if saved.get(k) != current[k]]
     if differ:
         detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current[k]!r}" for k in differ if k != "clips")
         if "clips" in differ:
@@ -196,11 +208,13 @@ def main(argv=None) -> int:
         p.error(f"{run}/checkpoints holds no iter_*.pt at multiples of {args.every}")
     library = make_library(args.motions, "cpu")
     cfg = EvaluationConfig(segment_s=args.segment_s, seeds=tuple(range(max(1, args.seeds))), progress=False,
-                           perturbation=parse_perturb(args.perturb))
+                           perturbation=parse_perturb(args.perturb), command_noise_level=0.0)
     curve_path = out / "curve.csv"
     rows = read_curve(curve_path)
     out.mkdir(parents=True, exist_ok=True)
-    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds), args.perturb), bool(rows))
+    trained = load_checkpoint(todo[0][1])["config"]["transforms"]["command_noise"]["level"]
+    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds), args.perturb), bool(rows),
+                   float(trained))
     done = {r["iteration"] for r in rows}
     print(f"{library}; {len(todo)} checkpoints at multiples of {args.every}, {len(done)} already in {curve_path}")
     for it, path in todo:

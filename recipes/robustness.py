@@ -278,9 +278,12 @@ def main(argv=None) -> int:
     sources = list(args.checkpoint) + list(args.onnx) + [None] * (len(policies) - len(args.checkpoint) - len(args.onnx))
     units = trackers(policies, sources, peers, library, args.device, robot_model, peer_model)
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
-    base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip)
+    # clean commands unless a family sets them: a policy trained under command noise is compared at
+    # the same nominal as one trained without (the evaluator's default would be its training level)
+    base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip,
+                            command_noise_level=0.0)
     physical = [f for f in families if f not in (TOPPLE, MODEL)]
-    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s,
+    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s, "commands": "clean (no command noise) but in the command_noise and combined families",
                     "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in levels_of(f, "all")}
                                                       for f in physical}},
            "policies": {}}

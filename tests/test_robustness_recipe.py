@@ -30,11 +30,25 @@ def test_json_table_and_figure(robustness, tmp_path, capsys):
     for family in ("latency", "friction"):
         assert list(entry["families"][family]) == family_levels(family) and DEPLOY in entry["families"][family]
     assert doc["meta"]["families"]["friction"][DEPLOY] == "foot friction 0.3"
+    assert doc["meta"]["commands"].startswith("clean")
     assert "latency" in (out / "table.txt").read_text() and (out / "robustness.png").stat().st_size > 0
     # --quick: the deploy level of each family asked for, one seed
     assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "sensor", "--quick", "--out", str(out)]) == 0
     doc = json.loads((out / "robustness.json").read_text())
     assert list(next(iter(doc["policies"].values()))["families"]["sensor"]) == [DEPLOY] and doc["meta"]["seeds"] == [0]
+
+
+def test_nominal_and_families_run_on_clean_commands_but_command_noise(robustness, tmp_path, monkeypatch):
+    """Whatever noise a policy trained under, every family but command_noise (and combined) sees
+    clean commands, so policies trained with and without it are compared alike."""
+    lib = MotionLibrary.from_clips([stand_clip(0.4)]).save(tmp_path / "stand.pt")
+    seen, real = [], robustness.evaluate
+    monkeypatch.setattr(robustness, "evaluate", lambda *a, **k: seen.append(a[4]) or real(*a, **k))
+    assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "friction,command_noise", "--quick",
+                            "--out", str(tmp_path / "r")]) == 0
+    levels = [(c.perturbation.family if c.perturbation else None, c.perturbation.apply_evaluation(c).command_noise_level
+               if c.perturbation else c.command_noise_level) for c in seen]
+    assert levels == [(None, 0.0), ("friction", 0.0), ("command_noise", 1.0)]
 
 
 def test_an_unknown_family_is_named(robustness, tmp_path):

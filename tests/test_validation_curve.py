@@ -69,3 +69,27 @@ def test_termination_causes_counts_what_ended_the_episodes(smoke_checkpoint, tmp
     total = int(lines[0].split(": ")[1].split(" terminations")[0])
     assert "start noise x0, mean actions" in lines[0] and total > 0
     assert sum(int(line.split()[1]) for line in lines[1:]) == total
+
+
+def test_curves_run_on_clean_commands_whatever_the_run_trained_with(smoke_checkpoint, tmp_path, monkeypatch):
+    """A run trained under command noise is validated on clean commands, as one trained without it;
+    a curve from before that was recorded is taken as clean only for a run trained without noise."""
+    import rgmt.evaluation
+
+    mod = load_script(REPO / "benchmarks" / "validation_curve.py", "bench_validation_curve")
+    run = smoke_checkpoint.parent.parent
+    clip = _csv(tmp_path / "held_out.csv", T=45)
+    seen, real = [], rgmt.evaluation.evaluate
+    monkeypatch.setattr("rgmt.evaluation.evaluate", lambda pol, lib, env, tr, cfg, **k: seen.append(cfg.command_noise_level) or real(pol, lib, env, tr, cfg, **k))
+    out = tmp_path / "val"
+    assert mod.main(["--run", str(run), "--motions", str(clip), "--every", "2", "--seeds", "1", "--segment-s", "0.6", "--out", str(out)]) == 0
+    assert seen[0] == 0.0 and json.loads((out / "protocol.json").read_text())["commands"] == mod.CLEAN
+
+    old = {k: v for k, v in json.loads((out / "protocol.json").read_text()).items() if k != "commands"}
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    current = {**old, "commands": mod.CLEAN}
+    with pytest.raises(SystemExit, match="commands: saved None, now 'clean'"):
+        mod.check_protocol(path, current, True, trained_command_noise=1.0)
+    mod.check_protocol(path, current, True, trained_command_noise=0.0)  # measured clean anyway: recorded as such
+    assert json.loads(path.read_text())["commands"] == mod.CLEAN

@@ -206,7 +206,7 @@ def topple_policy(policy, library: MotionLibrary, env_config, transforms_config,
     from rgmt.evaluation.rollout import _roll_batch, protocol_configs
 
     cfg = cfg or ToppleConfig()
-    env_cfg, tcfg = protocol_configs(EvaluationConfig(), env_config, transforms_config)
+    env_cfg, tcfg = protocol_configs(EvaluationConfig(command_noise_level=0.0), env_config, transforms_config)  # clean commands
     return _run(cfg, library, lambda segs, seed, probe: _roll_batch(policy, library, segs, env_cfg, tcfg, device, seed, cfg.progress, probe))
 
 
