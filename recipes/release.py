@@ -27,9 +27,11 @@ Writes into ``OUT``:
 re-running the evaluation; the card uses an ``evaluation/`` already there, or says it was not
 evaluated). ``--baselines EARLIER/evaluation/metrics.json`` reuses an earlier release's
 zero-residual and peer rows instead of re-running them (TWIST2's 1 ms physics makes it the slow
-part): it must have been evaluated on the same motions, with the same evaluation settings and the
-same env and transforms config (another checkpoint of the same run), or the release stops and
-says what differs.
+part): it must have been evaluated on the same motions, with the same evaluation settings, in
+the same env and transforms as the protocol runs them (another checkpoint of the same run, or a
+fine-tune of it under domain randomisation, latency or training noise, which the protocol turns
+off), or the release stops and says what differs. The policy is scored on clean commands, as in
+``recipes/robustness.py``'s nominal, whatever noise it was trained under.
 """
 
 from __future__ import annotations
@@ -87,6 +89,33 @@ def _differences(a, b, prefix="") -> list[str]:
     return [] if a == b else [prefix.rstrip(".") or "value"]
 
 
+_NOISE_KNOBS = ("observation_noise_level", "command_noise_level", "noisy_pd_anchor")
+
+
+def _evaluated_in(env_transforms: dict, evaluation: dict) -> dict:
+    """The env and transforms an evaluation ran the zero-residual policy and the peers in: the
+    policy's configs as the protocol turns them (``rgmt.evaluation.rollout.protocol_configs``: no
+    randomisation, latency, start noise or recovery starts; the evaluation's noise levels), without
+    what cannot change a rollout (reward weights, thread counts, switched-off parts' ranges). So a
+    fine-tune trained under domain randomisation or latency reuses its parent's baseline rows."""
+    from dataclasses import asdict
+
+    from rgmt.evaluation import EvaluationConfig
+    from rgmt.evaluation.rollout import protocol_configs
+    from rgmt.training import TrainConfig
+
+    cfg = TrainConfig.from_dict(env_transforms)
+    knobs = {k: evaluation[k] for k in _NOISE_KNOBS if evaluation.get(k) is not None}
+    env, transforms = protocol_configs(EvaluationConfig(**knobs), cfg.env, cfg.transforms)
+    out = json.loads(json.dumps({"env": asdict(env), "transforms": asdict(transforms)}))
+    for key in ("reward", "num_threads", "torch_threads"):
+        out["env"].pop(key, None)
+    for part in ("domain_randomization", "fall_recovery"):
+        if not out["env"][part].get("enabled", True):
+            out["env"][part] = {"enabled": False}
+    return out
+
+
 def merge_baselines(evaluation: Path, baselines: Path, policy: Path, peers: list[str]) -> None:
     """Add the zero-residual and ``peers`` rows of an earlier ``metrics.json`` to ``evaluation``'s,
     after checking that both were evaluated alike; rewrites metrics.json, metrics.csv and table.txt."""
@@ -95,8 +124,15 @@ def merge_baselines(evaluation: Path, baselines: Path, policy: Path, peers: list
 
     new, old = (json.loads(Path(f).read_text()) for f in (evaluation / "metrics.json", baselines))
     info = new["info"] | {"env_transforms": _env_transforms(policy)}
+    if "env_transforms" not in old["info"]:
+        raise SystemExit(f"--baselines {baselines}: does not record the env and transforms its rows ran in; re-run without --baselines")
+    ran = {}
+    for name, m in (("old", old["info"]), ("new", info)):
+        ran[name] = {"motions": m.get("motions"), "manifest": m.get("manifest"),
+                     "evaluation": {k: v for k, v in (m.get("evaluation") or {}).items() if k not in _NOISE_KNOBS},
+                     "env_transforms": _evaluated_in(m["env_transforms"], m.get("evaluation") or {})}
     for key in ("motions", "manifest", "evaluation", "env_transforms"):
-        diff = _differences(old["info"].get(key), info.get(key))
+        diff = _differences(ran["old"][key], ran["new"][key])
         if diff:
             raise SystemExit(f"--baselines {baselines}: evaluated with another {key} than this release "
                              f"(differs in {', '.join(diff[:8])}); re-run without --baselines")
@@ -159,7 +195,10 @@ def main(argv=None) -> int:
         export_argv += ["--motions", *args.motions]
     export_onnx.main(export_argv)
     if not args.skip_evaluation:
-        eval_argv = ["--checkpoint", str(policy), "--out", str(out / "evaluation"), "--seeds", str(args.seeds), "--quiet"]
+        # clean commands, as recipes/robustness.py's nominal: a policy trained under command noise is
+        # not scored under it
+        eval_argv = ["--checkpoint", str(policy), "--out", str(out / "evaluation"), "--seeds", str(args.seeds), "--quiet",
+                     "--cmd-noise", "0"]
         if not args.baselines:
             eval_argv.append("--zero-policy")
             for name in args.peer:

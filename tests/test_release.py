@@ -111,6 +111,33 @@ def test_release_reuses_the_baselines_of_an_earlier_release(smoke_release, smoke
         recipe.main(argv + ["--seeds", "2"])
 
 
+def test_a_fine_tune_under_randomisation_and_noise_reuses_its_parents_baselines(smoke_release, smoke_checkpoint_orientation, tmp_path):
+    """What the protocol turns off (domain randomisation, latency, recovery starts, training command
+    noise) does not change the zero-residual and peer rows; what it keeps (the action scale) does."""
+    import torch
+
+    first, clip = smoke_release
+    recipe = load_script(RECIPES / "release.py", "recipe_release")
+    earlier = first / "evaluation" / "metrics.json"
+    ckpt = torch.load(smoke_checkpoint_orientation, map_location="cpu", weights_only=False)
+    env, tr = ckpt["config"]["env"], ckpt["config"]["transforms"]
+    env["domain_randomization"] |= {"enabled": True, "torso_added_mass": [0.0, 3.0]}
+    env["action_delay_steps"], tr["observation_delay_steps"] = [0, 1], [0, 1]
+    env["fall_recovery"]["probability"], env["reward"]["action_rate_weight"] = 0.15, -0.2
+    tr["command_noise"]["level"], tr["observation_noise"]["offset_level"] = 1.0, 1.0
+    robust = tmp_path / "robust.pt"
+    torch.save(ckpt, robust)
+    out = tmp_path / "robust_release"
+    assert recipe.main(["--checkpoint", str(robust), "--out", str(out), "--motions", str(clip), "--baselines", str(earlier), "--seeds", "1"]) == 0
+    new = json.loads((out / "evaluation" / "metrics.json").read_text())
+    assert new["info"]["evaluation"]["command_noise_level"] == 0.0  # scored on clean commands
+    assert new["policies"]["zero-residual"] == json.loads(earlier.read_text())["policies"]["zero-residual"]
+    env["action_scale"] = 0.5
+    torch.save(ckpt, robust)
+    with pytest.raises(SystemExit, match="another env_transforms .*action_scale"):
+        recipe.main(["--checkpoint", str(robust), "--out", str(tmp_path / "other"), "--motions", str(clip), "--baselines", str(earlier), "--seeds", "1"])
+
+
 # The model card (rgmt.evaluation.model_card): pure functions on a small metrics dict, no evaluation run.
 
 def _row(success: float, mpjpe: float, clips: list[tuple[str, str, int]], kinds: dict | None = None) -> dict:
