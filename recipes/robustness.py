@@ -283,7 +283,8 @@ def main(argv=None) -> int:
     base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip,
                             command_noise_level=0.0)
     physical = [f for f in families if f not in (TOPPLE, MODEL)]
-    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s, "commands": "clean (no command noise) but in the command_noise and combined families",
+    doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s,
+                    "commands": "clean (no command noise) but in the command_noise and combined families",
                     "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in levels_of(f, "all")}
                                                       for f in physical}},
            "policies": {}}

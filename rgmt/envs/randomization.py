@@ -44,6 +44,13 @@ def draw_model_randomization(cfg: DomainRandomizationConfig, n: int, nbody: int,
     )
 
 
+def check_latency_share(share: float) -> float:
+    """``share`` as a float, or a ValueError where it is not a share of resets in [0, 1]."""
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"latency share must be in [0, 1], got {share}")
+    return float(share)
+
+
 def draw_latency(k: int, lo: int, hi: int, share: float = 1.0, *, device=None, generator: torch.Generator | None = None) -> Tensor:
     """``k`` per-env delays in control steps: ``U{lo..hi}`` for a ``share`` of them, ``lo`` for the rest.
 
@@ -52,8 +59,7 @@ def draw_latency(k: int, lo: int, hi: int, share: float = 1.0, *, device=None, g
     (``docs/results/robustness.md``). At ``share == 1`` it draws exactly what ``torch.randint`` alone
     would, so runs without the curriculum keep their random streams.
     """
-    if not 0.0 <= share <= 1.0:
-        raise ValueError(f"latency share must be in [0, 1], got {share}")
+    check_latency_share(share)
     d = torch.randint(lo, hi + 1, (k,), device=device, generator=generator)
     if share < 1.0 and hi > lo:
         late = torch.rand(k, device=device, generator=generator) < share

@@ -33,7 +33,7 @@ from rgmt.envs import observations as obs_terms
 from rgmt.envs import rewards as rew
 from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
-from rgmt.envs.randomization import DomainRandomizer, draw_latency
+from rgmt.envs.randomization import DomainRandomizer, check_latency_share, draw_latency
 from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.errors import IncompatiblePolicyError
@@ -486,9 +486,7 @@ class G1TrackingEnv(EnvBase):
     def set_latency_scale(self, share: float) -> None:
         """Share of the coming resets whose action delay is drawn from ``action_delay_steps``; the
         rest get its lower end (latency curriculum; 1 = all)."""
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"latency share must be in [0, 1], got {share}")
-        self.latency_scale = float(share)
+        self.latency_scale = check_latency_share(share)
 
     def config_dict(self) -> dict:
         return asdict(self.config)

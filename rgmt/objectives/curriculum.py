@@ -67,7 +67,7 @@ class FallRecoveryCurriculum:
         self.latency_scale = linear_ramp(progress, c.latency_start_progress, c.latency_full_progress)
         env.set_assist_scale(self.scale)
         env.set_recovery_scale(self.recovery_scale)
-        for part in [env, *_parts(transform)]:
+        for part in [env, *(transform.modules() if transform is not None else ())]:  # nested Compose included
             if hasattr(part, "set_latency_scale"):
                 part.set_latency_scale(self.latency_scale)
         return {"curriculum/assist_scale": self.scale, "curriculum/recovery_scale": self.recovery_scale,
@@ -81,16 +81,6 @@ class FallRecoveryCurriculum:
         self.scale = float(state["scale"])
         self.recovery_scale = float(state.get("recovery_scale", 1.0))
         self.latency_scale = float(state.get("latency_scale", 1.0))
-
-
-def _parts(transform) -> list:
-    """A transform and, recursively, the transforms a ``Compose`` holds."""
-    if transform is None:
-        return []
-    inner = getattr(transform, "transforms", None)
-    if inner is None:
-        return [transform]
-    return [t for child in inner for t in _parts(child)]
 
 
 AssistForceCurriculum = FallRecoveryCurriculum  # the name before recovery starts were phased in

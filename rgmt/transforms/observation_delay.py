@@ -18,7 +18,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from rgmt import keys as K
-from rgmt.envs.randomization import draw_latency
+from rgmt.envs.randomization import check_latency_share, draw_latency
 from rgmt.transforms.observation_noise import SeededNoise
 
 __all__ = ["ObservationDelay"]
@@ -59,9 +59,7 @@ class ObservationDelay(SeededNoise, Transform):
     def set_latency_scale(self, share: float) -> None:
         """Share of the coming resets whose delay is drawn in ``[lo, hi]``; the rest get ``lo``
         (the latency curriculum calls it, as it does the env's action delay)."""
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"latency share must be in [0, 1], got {share}")
-        self.share = float(share)
+        self.share = check_latency_share(share)
 
     def _draw(self, n: int, like: torch.Tensor) -> torch.Tensor:
         if self.lo == self.hi:
