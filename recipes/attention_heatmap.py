@@ -22,6 +22,7 @@ import torch
 from rgmt.envs.tracking_env import make_library
 from rgmt.errors import require_file, run_main
 from rgmt.evaluation.policies import build_actor, load_checkpoint_policy
+from rgmt.paths import new_run_dir
 from rgmt.training.config import TrainConfig
 from rgmt.viz.attention import (
     attention_noise_comparison,
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise-level", type=float, default=5.0, help="command noise level of the noisy rollout (default: 5.0 = 500%%)")
     p.add_argument("--per-head", action="store_true", help="also one heatmap row per attention head")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", default=str(new_run_dir("attention_heatmap")), help="output folder (default: a new runs/attention_heatmap-<date>-<time>/)")
     args = p.parse_args(argv)
     if args.checkpoint:
         require_file(args.checkpoint, "checkpoint")  # a typo ends it here, not after the motions are loaded

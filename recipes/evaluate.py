@@ -32,6 +32,7 @@ from rgmt.evaluation.peers import PeerError, add_peer_arguments, evaluate_peer, 
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.report import table_a, write_metrics
 from rgmt.evaluation.videos import record_worst
+from rgmt.paths import new_run_dir
 
 
 def by_kind(result, library) -> str:
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
     add_peer_arguments(p)
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motion files/folders or a library .pt (default: bundled clips)")
     p.add_argument("--manifest", default=None, help='subsets as JSON {"subset": ["file/clip name or glob", ...]}; default: by folder')
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", default=str(new_run_dir("evaluate")), help="output folder (default: a new runs/evaluate-<date>-<time>/)")
     p.add_argument("--seeds", type=int, default=3, help="rollouts per segment (noise seeds FIRST..FIRST+n-1)")
     p.add_argument("--first-seed", type=int, default=0, metavar="FIRST",
                    help="the first noise seed: fresh seeds score a checkpoint that was chosen on seeds 0..n-1")

@@ -27,6 +27,7 @@ from rgmt.deploy.sim2sim import run_over_dds
 from rgmt.deploy.sim_robot import time_to_damping
 from rgmt.deploy.teleop import replay
 from rgmt.errors import require_file, run_main
+from rgmt.paths import new_run_dir
 
 ROBOT_FAULTS = ("stop", "nan", "tilt", "freeze:20", "button")
 GANTRY = ["--gantry-s", "1000"]  # the simulated robot hangs in its gantry: no fall can pre-empt the fault
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--onnx", required=True)
     p.add_argument("--reference", required=True, help="reference .npz (start pose; the teleop sender replays it)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", default=str(new_run_dir("fault_injection")), help="output folder (default: a new runs/fault_injection-<date>-<time>/)")
     args = p.parse_args(argv)
     require_file(args.onnx, "ONNX policy")
     require_file(args.reference, "reference")

@@ -23,6 +23,7 @@ from rgmt.evaluation import EvaluationConfig
 from rgmt.evaluation.peers import PeerError, add_peer_arguments, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.sweep import PAPER_LEVELS, noise_sweep, plot_sweep, write_sweep_csv
+from rgmt.paths import new_run_dir
 
 
 def main(argv=None) -> int:
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     p.add_argument("--noisy-pd-anchor", action="store_true",
                    help="the noisy reference also sets the PD anchor q_ref (default: only the policy's window is noisy)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", default=str(new_run_dir("noise_sweep")), help="output folder (default: a new runs/noise_sweep-<date>-<time>/)")
     args = p.parse_args(argv)
     try:
         peers = peers_from_args(args)

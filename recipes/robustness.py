@@ -46,6 +46,7 @@ from rgmt.evaluation.peers import add_peer_arguments, evaluate_peer, peers_from_
 from rgmt.evaluation.perturbations import COMBINED, DEPLOY, FAMILIES, family_levels, perturbation
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.topple import LADDER, ToppleConfig, calibrate, topple_peer, topple_policy
+from rgmt.paths import new_run_dir
 
 TOPPLE, MODEL = "topple", "model"
 
@@ -242,7 +243,7 @@ def main(argv=None) -> int:
                         "policy.onnx beside a --checkpoint); default: TWIST2's, from its peer folder")
     p.add_argument("--peer-robot-model", default=None, metavar="XML", help="the model peers run on in the model family (default: rgmt's)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", default=str(new_run_dir("robustness")), help="output folder (default: a new runs/robustness-<date>-<time>/)")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                    help="only merge these robustness.json files (runs on the same motions) into --out's JSON, table and figure")
     add_peer_arguments(p)

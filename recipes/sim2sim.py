@@ -42,6 +42,7 @@ from rgmt.deploy.reference import load_reference
 from rgmt.deploy.sim2sim import resolve_cpus, run_over_dds
 from rgmt.deploy.sim_robot import analyze
 from rgmt.errors import require_file, run_main
+from rgmt.paths import new_run_dir
 
 
 def export_reference(motions: list[str], path: Path) -> Path:
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
                    help="pass ARG on to the controller (python -m rgmt.deploy.controller --help), e.g. --controller-arg=--no-warm-up")
     p.add_argument("--robot-model", default=None, metavar="XML",
                    help="the simulated robot's MuJoCo model (default: the policy's own, as exported)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", default=str(new_run_dir("sim2sim")), help="output folder (default: a new runs/sim2sim-<date>-<time>/)")
     args = p.parse_args(argv)
     require_file(args.onnx, "ONNX policy")
     if args.robot_model:

@@ -39,6 +39,14 @@ def test_evaluate_recipe_writes_metrics(smoke_checkpoint, tmp_path, capsys):
     assert again["policies"][name]["aggregate"] != doc["policies"][name]["aggregate"]
 
 
+def test_without_out_a_recipe_writes_into_a_new_runs_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert recipe("evaluate").main(["--zero-policy", "--seeds", "1", "--segment-s", "0.2", "--max-segments-per-clip", "1",
+                                    "--quiet"]) == 0
+    (out,) = (tmp_path / "runs").glob("evaluate-*")
+    assert (out / "metrics.json").is_file() and f"wrote {Path('runs') / out.name / 'metrics.json'}" in capsys.readouterr().out
+
+
 def test_evaluate_recipe_sim_override_reaches_every_policy(smoke_checkpoint, tmp_path):
     mod = recipe("evaluate")
     real, seen = mod.evaluate, []

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import time
-from datetime import datetime
 from pathlib import Path
 
 import torch
@@ -40,12 +39,9 @@ from rgmt.training.distributed import setup as setup_distributed
 from rgmt.training.environment import make_env
 from rgmt.training.logging import History, make_logger, plot_learning_curves
 from rgmt.training.placement import CrossDevicePolicy, resolve_placement, to_learner
+from rgmt.paths import new_run_dir
 from rgmt.training.runlock import run_lock
 from rgmt.transforms import seed_transforms
-
-
-def default_run_dir(name: str) -> Path:
-    return Path("runs") / f"{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
 
 
 class Trainer:
@@ -89,7 +85,7 @@ class Trainer:
         torch.manual_seed(run.seed + self.dist.rank)
         self.placement = resolve_placement(run.device, run.env_device, self.dist.local_rank, self.dist.world_size)
         self.device, self.env_device = self.placement.learner, self.placement.env
-        self.run_dir = Path(self.dist.broadcast(run.run_dir or str(default_run_dir(run.name))))
+        self.run_dir = Path(self.dist.broadcast(run.run_dir or str(new_run_dir(run.name))))
         run.run_dir = str(self.run_dir)
 
         # --- data, env, model, objective
