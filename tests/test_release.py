@@ -17,7 +17,8 @@ import torch
 from tests.scripts import REPO, RECIPES, load_script
 from tests.test_motion_selection import _csv
 
-RELEASES = sorted(p for p in (REPO / "pretrained").glob("*") if (p / "policy.pt").is_file())
+# the releases, and the ablation study's picks (pretrained/ablations/<recipe>/, recipes/ablation_study.py --release-to)
+RELEASES = sorted(p for pattern in ("*", "ablations/*") for p in (REPO / "pretrained").glob(pattern) if (p / "policy.pt").is_file())
 MAX_RELEASE_BYTES = 10 * 1024 * 1024
 
 
@@ -87,11 +88,14 @@ def test_a_release_cannot_be_resumed(smoke_release):
         Trainer(None, resume=out / "policy.pt", quiet=True)
 
 
-@pytest.mark.parametrize("folder", RELEASES, ids=[p.name for p in RELEASES])
+@pytest.mark.parametrize("folder", RELEASES, ids=[str(p.relative_to(REPO / "pretrained")) for p in RELEASES])
 def test_shipped_release(folder, shared_motions):
     """Each folder in pretrained/: checked on the first second of a real walking clip."""
+    from rgmt.training.checkpoint import load_checkpoint
+
     card = (folder / "MODEL_CARD.md").read_text()
-    assert "## Evaluation" in card and "python recipes/train_full.py" in card
+    recipe = load_checkpoint(folder / "policy.pt")["config"]["run"]["name"]
+    assert "## Evaluation" in card and f"python recipes/{recipe}.py" in card
     check_release(folder, [f"{shared_motions / 'walk1_subject1.csv'}[0:60]"])
 
 
@@ -240,6 +244,18 @@ def test_held_out_subsets_are_those_never_trained_on():
     assert held_out_subsets(METRICS, ["/data/walk2_subject3.csv"]) == ["train"]  # trained on the file itself
     assert held_out_subsets(METRICS, ["other.json:validation"]) == ["train", "validation"]  # another split's set
     assert held_out_subsets(METRICS, []) == ["validation"]  # unknown training motions: by name
+
+
+def test_card_fine_tunes_with_the_recipe_that_built_the_network():
+    from rgmt.evaluation.model_card import model_card
+
+    use = _section(_card(), "## Use it")
+    assert "python recipes/train_full.py --motions MY_MOTIONS/ --run.init_from pretrained/walker/policy.pt " \
+           "--transforms.ref_root_orientation true" in use  # a run without a known recipe's name: the full model
+    mlp = {**CONFIG, "run": {**CONFIG["run"], "name": "train_mlp_baseline"}}
+    card = model_card("mlp", PROVENANCE, None, path="pretrained/ablations/train_mlp_baseline", config=mlp)
+    assert "python recipes/train_mlp_baseline.py --motions MY_MOTIONS/ --run.init_from " \
+           "pretrained/ablations/train_mlp_baseline/policy.pt" in _section(card, "## Use it")
 
 
 def test_card_without_an_evaluation_is_complete_and_says_so():

@@ -49,6 +49,8 @@ from rgmt.evaluation.falls import SEGMENT_KINDS
 __all__ = ["SECTIONS", "BASELINE", "model_card", "markdown_tables", "kind_table", "held_out_subsets",
            "parse_card_notes", "write_card"]
 
+# the training scripts in recipes/, each of which sets run.name to its own name
+RECIPES = ("train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fall_recovery", "train_mlp_baseline")
 BASELINE = "zero-residual"  # the name recipes/evaluate.py gives the a = 0 policy's rows
 SECTIONS = {  # key (a notes heading's first word, lower case) -> the card's heading, in the card's order
     "summary": None,  # under the title, no heading of its own
@@ -280,7 +282,10 @@ def _results(metrics, held, stale, notes) -> list[str]:
 
 def _use(path: str, config, notes) -> list[str]:
     p = path.rstrip("/")
-    # --run.init_from needs this run's network to be the release's: the flags its config set beyond the default preset
+    # --run.init_from needs this run's network to be the release's: the recipe that builds it (each
+    # recipe names its runs after itself) and the flags its config set beyond the default preset
+    name = (config or {}).get("run", {}).get("name")
+    recipe = name if name in RECIPES else "train_full"
     same_net = " --transforms.ref_root_orientation true" if (config or {}).get("transforms", {}).get("ref_root_orientation") else ""
     lines = ["## Use it", "", "```bash",
              "# watch it track a motion (MuJoCo viewer; records a video offscreen where there is no display)",
@@ -297,7 +302,7 @@ def _use(path: str, config, notes) -> list[str]:
              f"python recipes/sim2sim.py --onnx {p}/policy.onnx --motions MOTION.csv --seconds 10 --out s2s/",
              "# fine-tune it on your own motions (a new optimiser; its samples and hours are counted; the network",
              "# flags must be those it was trained with, as its policy.pt's config says)",
-             f"python recipes/train_full.py --motions MY_MOTIONS/ --run.init_from {p}/policy.pt{same_net}",
+             f"python recipes/{recipe}.py --motions MY_MOTIONS/ --run.init_from {p}/policy.pt{same_net}",
              "```", "",
              f"Files: `policy.pt` (the actor and its full training config; it loads wherever `--checkpoint` is taken, "
              f"and cannot be resumed), `policy.onnx` + `policy.json` (the torch-free runner's model and metadata), the MuJoCo "
