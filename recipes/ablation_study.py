@@ -15,20 +15,25 @@ already holds. For each recipe (``--recipes``, default all five), in order:
    next recipe only when this one has its last checkpoint. Flags after ``--`` go to every run;
 2. **validate** every ``--every``-th checkpoint on ``--validation``
    (``benchmarks/validation_curve.py``, 2 seeds);
-3. **pick** the best window of ``--window`` consecutive checkpoints on that curve and average them
+3. **time** every recipe's iteration once all are trained (``benchmarks/recipe_cost.py --runs``,
+   all in one process, turn by turn: ``ROOT/cost.json``). A run's logged hours include whatever
+   else the machine did while it trained, so they do not compare recipes; these seconds do;
+4. **pick** the best window of ``--window`` consecutive checkpoints on that curve and average them
    (``recipes/average_checkpoints.py --best-window``, the walking release's rule), at equal samples
-   (the whole curve) and at equal training hours (only the checkpoints reached within the fewest
-   hours any run needed for the whole budget; a slower run with fewer checkpoints by then gets a
-   smaller window, or that one checkpoint; with none, no pick at equal hours);
-4. **score** each pick on fresh seeds (``--score-seeds`` from seed 2): clean, and under command
+   (the whole curve) and at equal training hours (only the checkpoints a run reaches, at its
+   measured seconds per iteration, within the hours the cheapest recipe needs for the whole
+   budget; a slower run with fewer checkpoints by then gets a smaller window, or that one
+   checkpoint; with none, no pick at equal hours);
+5. **score** each pick on fresh seeds (``--score-seeds`` from seed 2): clean, and under command
    noise at 100 % and 200 % of Table I with the noisy PD anchor (``recipes/evaluate.py``).
 
-When every run is scored, ``ROOT/table.md`` holds the comparison in the paper's layout (success and
+When every run is scored, ``ROOT/curves.png`` draws the five curves against samples and hours,
+and ``ROOT/table.md`` holds the comparison in the paper's layout (success and
 E_MPJPE, mean ± std over the scoring seeds, clean / noise 100 % / noise 200 % / crouching
 segments), with each pick's window, samples and hours. ``--release-to DIR`` then releases each
 run's pick at equal samples as ``DIR/<recipe>/`` (``recipes/release.py --skip-evaluation``: the
 actor and its config, the ONNX export and a card) and writes ``DIR/README.md`` with the table and
-each run's training command. Steps 2-4 need the motions of
+each run's training command. Steps 2, 4 and 5 need the motions of
 ``--validation`` never to have been trained on: they choose and score the picks.
 """
 
@@ -89,10 +94,25 @@ def curve_complete(curve: list[dict], iterations: int, every: int) -> bool:
     return all(i in done for i in range(every, iterations + 1, every))
 
 
-def equal_hours(curves: dict[str, list[dict]]) -> float:
-    """The fewest training hours any run took for the whole budget: the picks at equal hours choose
-    only among checkpoints reached within it."""
-    return min(max(r["train_hours"] for r in c) for c in curves.values())
+def read_pace(root: Path) -> dict[str, float]:
+    """Seconds per iteration of each recipe, from ``ROOT/cost.json`` (``benchmarks/recipe_cost.py``,
+    all of them timed in one process): what an iteration costs, without the other work a long run's
+    logged hours include. Empty before that step has run."""
+    path = root / "cost.json"
+    if not path.is_file():
+        return {}
+    return {name: row["s_per_iteration"] for name, row in json.loads(path.read_text())["recipes"].items()}
+
+
+def hours_at(iteration: float, s_per_iteration: float) -> float:
+    """Training hours at a checkpoint, at the recipe's measured pace."""
+    return float(iteration) * s_per_iteration / 3600
+
+
+def equal_hours(curves: dict[str, list[dict]], pace: dict[str, float]) -> float:
+    """The fewest training hours any run takes for the whole budget, at its measured pace: the picks
+    at equal hours choose only among checkpoints reached within it."""
+    return min(max(hours_at(r["iteration"], pace[name]) for r in c) for name, c in curves.items())
 
 
 def reached_within(train_hours: float, hours: float) -> bool:
@@ -100,8 +120,8 @@ def reached_within(train_hours: float, hours: float) -> bool:
     return train_hours <= hours * (1 + 1e-6)
 
 
-def within_hours(curve: list[dict], hours: float) -> list[dict]:
-    return [r for r in curve if reached_within(r["train_hours"], hours)]
+def within_hours(curve: list[dict], hours: float, s_per_iteration: float) -> list[dict]:
+    return [r for r in curve if reached_within(hours_at(r["iteration"], s_per_iteration), hours)]
 
 
 def train_step(root: Path, recipe: str, args, extra: list[str]) -> Step | None:
@@ -140,13 +160,21 @@ def plan(root: Path, args, extra: list[str]) -> list[Step]:
         curves[recipe] = curve
     if len(curves) < len(args.recipes):
         return steps  # picks at equal hours need every curve
-    hours = equal_hours(curves)
+    from rgmt.training.config import resumable_flags
+
+    pace = read_pace(root)
+    if set(args.recipes) - set(pace):
+        steps.append(Step("all", "cost", (
+            str(HERE.parent / "benchmarks" / "recipe_cost.py"), "--runs", *(str(root / r) for r in args.recipes),
+            "--out", str(root / "cost.json"), *resumable_flags(extra)), "seconds per iteration, every recipe in one process"))
+        return steps  # picks at equal hours need every recipe's pace
+    hours = equal_hours(curves, pace)
     for recipe in args.recipes:
         run = root / recipe
         for pick in PICKS:
             out = run / f"pick_{pick}.pt"
             # at equal hours a slower run may have fewer checkpoints than a window: a smaller window, the one, or none
-            window = args.window if pick == "equal_samples" else min(args.window, len(within_hours(curves[recipe], hours)))
+            window = args.window if pick == "equal_samples" else min(args.window, len(within_hours(curves[recipe], hours, pace[recipe])))
             if window == 0:
                 continue
             if not out.is_file():
@@ -188,17 +216,39 @@ def release_readme(root: Path, recipes, table: str, preset: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_equal_hours_curves(root: Path, recipes, hours: float) -> None:
+def write_curve_at_pace(root: Path, recipe: str, s_per_iteration: float, name: str, hours: float | None = None) -> Path:
+    """``ROOT/<recipe>/validation/<name>``: the run's curve with its hours at the recipe's measured
+    pace and, given ``hours``, only the checkpoints reached within them."""
+    src = root / recipe / "validation" / "curve.csv"
+    with src.open() as f:
+        reader = csv.DictReader(f)
+        rows, fields = list(reader), reader.fieldnames
+    for r in rows:
+        r["train_hours"] = hours_at(r["iteration"], s_per_iteration)
+    if hours is not None:
+        rows = [r for r in rows if reached_within(r["train_hours"], hours)]
+    dst = src.parent / name
+    with dst.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    return dst
+
+
+def write_equal_hours_curves(root: Path, recipes, hours: float, pace: dict[str, float]) -> None:
     for recipe in recipes:
-        src = root / recipe / "validation" / "curve.csv"
-        with src.open() as f:
-            reader = csv.DictReader(f)
-            rows = [r for r in reader if reached_within(float(r["train_hours"]), hours)]
-            fields = reader.fieldnames
-        with (src.parent / "curve_equal_hours.csv").open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields)
-            w.writeheader()
-            w.writerows(rows)
+        write_curve_at_pace(root, recipe, pace[recipe], "curve_equal_hours.csv", hours)
+
+
+def plot_curves(root: Path, recipes, pace: dict[str, float]) -> Path:
+    """``ROOT/curves.png``: every run's validation curve against samples and against hours at its pace
+    (``benchmarks/validation_curve.py --plot``, the zero-residual policy of the first run as a baseline)."""
+    paced = [str(write_curve_at_pace(root, r, pace[r], "curve_paced.csv")) for r in recipes]
+    out = root / "curves.png"
+    subprocess.run([sys.executable, str(HERE.parent / "benchmarks" / "validation_curve.py"), "--plot", *paced, "--out", str(out),
+                    "--title", "validation walks; hours at each recipe's measured seconds per iteration"], check=True,
+                   stdout=subprocess.DEVNULL)
+    return out
 
 
 # ------------------------------------------------------------------------------------ the table
@@ -220,7 +270,7 @@ def _pick_cost(path: Path) -> dict:
     ckpt = load_checkpoint(path)
     samples, hours = training_cost(ckpt)
     its = ckpt.get("averaged", {}).get("iterations", [ckpt.get("iteration")])
-    return {"window": f"{its[0]}-{its[-1]}", "samples_m": samples / 1e6, "hours": hours}
+    return {"window": f"{its[0]}-{its[-1]}", "last_iteration": int(its[-1]), "samples_m": samples / 1e6, "logged_hours": hours}
 
 
 def _cell(s: dict | None) -> str:
@@ -236,8 +286,8 @@ def study_table(rows: dict[str, dict]) -> str:
         title = {"equal_samples": "At equal samples (each run's whole budget)",
                  "equal_hours": "At equal training hours (checkpoints within the fewest hours any run took)"}[pick]
         out += [f"**{title}**", "",
-                "| recipe | clean | noise 100 % | noise 200 % | crouching (clean) | window | samples | hours |",
-                "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                "| recipe | clean | noise 100 % | noise 200 % | crouching (clean) | window | samples | hours (logged) | s / iteration |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for recipe, r in rows.items():
             p = r.get(pick)
             if p is None:
@@ -245,23 +295,30 @@ def study_table(rows: dict[str, dict]) -> str:
             c = p.get("clean")
             crouch = "-" if not c or c["crouching"] is None else f"{100 * c['crouching']:.1f} % of {c['crouching_segments']}"
             cost = p["cost"]
+            pace = cost.get("s_per_iteration")
+            hours = "-" if pace is None else f"{cost['last_iteration'] * pace / 3600:.2f}"
             out.append(f"| {ROW_NAMES.get(recipe, recipe)} (`{recipe}`) | {_cell(c)} | {_cell(p.get('noise100'))} | "
-                       f"{_cell(p.get('noise200'))} | {crouch} | {cost['window']} | {cost['samples_m']:.1f} M | {cost['hours']:.2f} |")
+                       f"{_cell(p.get('noise200'))} | {crouch} | {cost['window']} | {cost['samples_m']:.1f} M | "
+                       f"{hours} ({cost['logged_hours']:.2f}) | {'-' if pace is None else f'{pace:.2f}'} |")
         out.append("")
     out.append("Success and E_MPJPE: mean ± std over the scoring seeds; noise at 100 / 200 % of the paper's Table I "
-               "with the noisy PD anchor; crouching: the segments whose reference pelvis goes below 0.6 m.")
+               "with the noisy PD anchor; crouching: the segments whose reference pelvis goes below 0.6 m. Hours: the "
+               "window's last iteration at the recipe's seconds per iteration, every recipe timed in one process "
+               "(`benchmarks/recipe_cost.py`, `cost.json`); in brackets the run's logged hours, which include whatever "
+               "else the machine did meanwhile.")
     return "\n".join(out) + "\n"
 
 
 def collect(root: Path, recipes) -> dict[str, dict]:
     rows = {}
+    pace = read_pace(root)
     for recipe in recipes:
         run = root / recipe
         rows[recipe] = {}
         for pick in PICKS:
             path = run / f"pick_{pick}.pt"
             if path.is_file():
-                rows[recipe][pick] = {"cost": _pick_cost(path),
+                rows[recipe][pick] = {"cost": {**_pick_cost(path), "s_per_iteration": pace.get(recipe)},
                                       **{s: _score(run / "score" / f"{pick}_{s}") for s in SCORES}}
     return rows
 
@@ -296,7 +353,8 @@ def main(argv=None) -> int:
         step = steps[0]
         if step.kind == "pick" and step.note.startswith("equal_hours"):
             curves = {r: read_curve(root / r / "validation" / "curve.csv") for r in args.recipes}
-            write_equal_hours_curves(root, args.recipes, equal_hours(curves))
+            pace = read_pace(root)
+            write_equal_hours_curves(root, args.recipes, equal_hours(curves, pace), pace)
         print(step.line(), flush=True)
         if step.argv[0] == "copy":  # one checkpoint within the hours: it is the pick
             shutil.copyfile(step.argv[1], step.argv[2])
@@ -318,6 +376,9 @@ def main(argv=None) -> int:
     (root / "table.md").write_text(table)
     print(table)
     print(f"wrote {root / 'table.md'}")
+    pace = read_pace(root)
+    if not set(args.recipes) - set(pace):
+        print(f"wrote {plot_curves(root, args.recipes, pace)}")
     if args.release_to is not None:
         (args.release_to / "README.md").write_text(release_readme(root, args.recipes, table, args.preset))
         print(f"wrote {args.release_to / 'README.md'}")

@@ -34,6 +34,12 @@ def finish_training(root, recipe, iterations=600):
 
 
 def write_curve(root, recipe, hours_per_100, iterations=600, success=None):
+    """A validation curve, and the recipe's measured pace in ``cost.json`` (``hours_per_100``); the
+    logged hours in the curve are made up and differ, as a run's that shared its machine would."""
+    cost = root / "cost.json"
+    doc = json.loads(cost.read_text()) if cost.is_file() else {"meta": {}, "recipes": {}}
+    doc["recipes"][recipe] = {"s_per_iteration": hours_per_100 * 3600 / 100}
+    cost.write_text(json.dumps(doc))
     path = root / recipe / "validation" / "curve.csv"
     path.parent.mkdir(parents=True)
     fields = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg")
@@ -42,7 +48,7 @@ def write_curve(root, recipe, hours_per_100, iterations=600, success=None):
         w.writeheader()
         for i in range(100, iterations + 1, 100):
             s = success(i) if success else i / iterations
-            w.writerow({"iteration": i, "samples": i * 6144, "train_hours": i / 100 * hours_per_100, "success": s,
+            w.writerow({"iteration": i, "samples": i * 6144, "train_hours": i / 100 * (1.0 - hours_per_100), "success": s,
                         "survival": s, "mpjpe_mm": 60.0, "heading_deg": 10.0})
 
 
@@ -84,7 +90,8 @@ def test_picks_wait_for_every_curve_then_cover_both_budgets(study, tmp_path):
     picks = [s for s in steps if s.kind == "pick"]
     scores = [s for s in steps if s.kind == "score"]
     assert len(picks) == 2 * len(study.RECIPES) and len(scores) == 2 * 3 * len(study.RECIPES)
-    hours = study.equal_hours({r: study.read_curve(tmp_path / r / "validation" / "curve.csv") for r in study.RECIPES})
+    pace = study.read_pace(tmp_path)
+    hours = study.equal_hours({r: study.read_curve(tmp_path / r / "validation" / "curve.csv") for r in study.RECIPES}, pace)
     assert hours == pytest.approx(1.2)  # the MLP's whole budget: 6 x 0.2 h
     eh = [s for s in picks if "equal_hours" in s.note]
     assert all("--curve" in s.argv for s in eh) and all("1.20 h" in s.note for s in eh)
@@ -92,11 +99,37 @@ def test_picks_wait_for_every_curve_then_cover_both_budgets(study, tmp_path):
     assert all(s.argv[s.argv.index("--cmd-noise") + 1] == "2.0" and "--noisy-pd-anchor" in s.argv for s in noisy)
     assert all(s.argv[s.argv.index("--first-seed") + 1] == "2" for s in scores)
     # the equal-hours curves keep only what was reached within those hours
-    study.write_equal_hours_curves(tmp_path, study.RECIPES, hours)
+    study.write_equal_hours_curves(tmp_path, study.RECIPES, hours, pace)
     full = study.read_curve(tmp_path / "train_full" / "validation" / "curve_equal_hours.csv")
     assert [int(r["iteration"]) for r in full] == [100, 200, 300, 400]  # 0.3 h each: 1.2 h at 400
+    assert full[-1]["train_hours"] == pytest.approx(1.2)  # at the measured pace, not the logged 2.8 h
     mlp = study.read_curve(tmp_path / "train_mlp_baseline" / "validation" / "curve_equal_hours.csv")
     assert len(mlp) == 6
+
+
+def test_picks_wait_for_every_recipe_timed_in_one_process(study, tmp_path):
+    for recipe in study.RECIPES:
+        finish_training(tmp_path, recipe)
+        write_curve(tmp_path, recipe, hours_per_100=0.3)
+    (tmp_path / "cost.json").unlink()
+    steps = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2", "--ppo.lr", "0.001"])
+    assert [s.kind for s in steps] == ["cost"]
+    argv = steps[0].argv
+    assert argv[0].endswith("recipe_cost.py") and argv[argv.index("--out") + 1] == str(tmp_path / "cost.json")
+    runs = argv[argv.index("--runs") + 1: argv.index("--out")]
+    assert runs == tuple(str(tmp_path / r) for r in study.RECIPES)
+    assert "--run.torch_threads" in argv and "--ppo.lr" not in argv  # each run is timed with its own config
+
+
+def test_the_curves_are_drawn_against_hours_at_each_recipes_pace(study, tmp_path):
+    pytest.importorskip("matplotlib")
+    recipes = ("train_full", "train_mlp_baseline")
+    for recipe, h in zip(recipes, (0.3, 0.2)):
+        write_curve(tmp_path, recipe, hours_per_100=h)
+    out = study.plot_curves(tmp_path, recipes, study.read_pace(tmp_path))
+    assert out == tmp_path / "curves.png" and out.stat().st_size > 10_000
+    mlp = study.read_curve(tmp_path / "train_mlp_baseline" / "validation" / "curve_paced.csv")
+    assert [r["train_hours"] for r in mlp] == pytest.approx([0.2 * k for k in range(1, 7)])
 
 
 def test_the_table_reads_the_scores(study, tmp_path):
@@ -110,11 +143,11 @@ def test_the_table_reads_the_scores(study, tmp_path):
     metrics(tmp_path / "noise100", 0.6, 58.0, 0.0)
     clean, n100 = study._score(tmp_path / "clean"), study._score(tmp_path / "noise100")
     assert clean["success"] == 0.7 and clean["crouching_segments"] == 7
-    cost = {"window": "1000-1500", "samples_m": 9.2, "hours": 1.5}
+    cost = {"window": "1000-1500", "last_iteration": 1500, "samples_m": 9.2, "logged_hours": 2.0, "s_per_iteration": 3.6}
     rows = {"train_full": {"equal_samples": {"cost": cost, "clean": clean, "noise100": n100, "noise200": None}}}
     text = study.study_table(rows)
     assert "| full model (`train_full`) | 70.0 ± 2.0 % / 55.0 ± 1.5 mm | 60.0 ± 2.0 % / 58.0 ± 1.5 mm | - | 28.6 % of 7 |" in text
-    assert "1000-1500 | 9.2 M | 1.50 |" in text
+    assert "1000-1500 | 9.2 M | 1.50 (2.00) | 3.60 |" in text  # hours at the measured pace, the logged ones in brackets
 
 
 def test_pick_cost_comes_from_the_averaged_checkpoint(study, tmp_path):
@@ -123,7 +156,7 @@ def test_pick_cost_comes_from_the_averaged_checkpoint(study, tmp_path):
     torch.save(ckpt, tmp_path / "pick.pt")
     cost = study._pick_cost(tmp_path / "pick.pt")
     assert cost["window"] == "400-600" and cost["samples_m"] == pytest.approx(600 * 6144 / 1e6)
-    assert cost["hours"] == pytest.approx(0.6)
+    assert cost["logged_hours"] == pytest.approx(0.6) and cost["last_iteration"] == 600
 
 
 def test_a_budget_below_one_window_is_a_user_error(study, tmp_path):
@@ -171,6 +204,7 @@ def test_the_study_runs_end_to_end_at_smoke_scale(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     table = (root / "table.md").read_text()
     assert "full model (`train_full`)" in table and "At equal training hours" in table
+    assert (root / "curves.png").is_file() and (root / "cost.json").is_file()
     readme = (tmp_path / "released" / "README.md").read_text()
     assert table in readme and "python recipes/train_mlp_baseline.py" in readme
     from rgmt.evaluation import load_checkpoint_policy
