@@ -12,7 +12,8 @@ them (only through how often episodes reset, which is batched).
 
 Why: the logged training hours of a long run include whatever else the machine did meanwhile
 (evaluations, tests), so they do not compare recipes; an iteration's seconds measured here do.
-``recipes/ablation_study.py`` compares its runs at equal training hours with these figures.
+``recipes/ablation_study.py`` runs it before anything trains and compares its runs at equal
+training hours with these figures.
 
 Prints seconds per iteration (collection, learning, total) and each recipe's ratio to the first
 (``train_full`` where it is timed); ``--out FILE`` writes them as JSON.

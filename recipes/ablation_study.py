@@ -7,33 +7,37 @@ and budget, validated, each one's pick scored clean and under command noise, in 
     python recipes/ablation_study.py --root ~/runs/ablations ... -- --run.torch_threads 2 --env.num_threads 2
 
 Run the same command again after a stop, in any session: every step looks at what its folder
-already holds. For each recipe (``--recipes``, default all five), in order:
+already holds. First it **times** every recipe's iteration (``benchmarks/recipe_cost.py --recipes``,
+all in one process, turn by turn, with the study's flags: ``ROOT/cost.json``), on a machine that
+does nothing else yet. A run's logged hours include whatever else the machine did while it
+trained, so they do not compare recipes; these seconds do, and they fix the equal-hours budget
+(the hours the cheapest recipe needs for ``--iterations``) before anything trains. Then for each
+recipe (``--recipes``, default all five), in order, one recipe finished before the next trains:
 
 1. **train** ``ROOT/<recipe>`` with ``--preset`` (default ``corpus_cpu``), ``--motions`` and
    ``--iterations``, nothing else changed but the ablated part (each recipe's own defaults); a
-   stopped run resumes exactly from its ``last.pt``. One run at a time: the study goes on to the
-   next recipe only when this one has its last checkpoint. Flags after ``--`` go to every run;
+   stopped run resumes exactly from its ``last.pt``. Flags after ``--`` go to every run;
 2. **validate** every ``--every``-th checkpoint on ``--validation``
    (``benchmarks/validation_curve.py``, 2 seeds);
-3. **time** every recipe's iteration once all are trained (``benchmarks/recipe_cost.py --runs``,
-   all in one process, turn by turn: ``ROOT/cost.json``). A run's logged hours include whatever
-   else the machine did while it trained, so they do not compare recipes; these seconds do;
-4. **pick** the best window of ``--window`` consecutive checkpoints on that curve and average them
+3. **pick** the best window of ``--window`` consecutive checkpoints on that curve and average them
    (``recipes/average_checkpoints.py --best-window``, the walking release's rule), at equal samples
    (the whole curve) and at equal training hours (only the checkpoints a run reaches, at its
    measured seconds per iteration, within the hours the cheapest recipe needs for the whole
    budget; a slower run with fewer checkpoints by then gets a smaller window, or that one
    checkpoint; with none, no pick at equal hours);
-5. **score** each pick on fresh seeds (``--score-seeds`` from seed 2): clean, and under command
-   noise at 100 % and 200 % of Table I with the noisy PD anchor (``recipes/evaluate.py``).
+4. **score** each pick on fresh seeds (``--score-seeds`` from seed 2): clean, and under command
+   noise at 100 % and 200 % of Table I with the noisy PD anchor (``recipes/evaluate.py``);
+5. **record** its curve, picks and scores in ``ROOT/<recipe>/study.json`` and, with
+   ``--release-to DIR``, release its pick at equal samples as ``DIR/<recipe>/`` with that record
+   beside it. A recipe with a record counts as done, in ``ROOT`` or in ``DIR``: a study continued on
+   another machine, where the run folders are gone, keeps every recipe it released.
 
-When every run is scored, ``ROOT/curves.png`` draws the five curves against samples and hours,
+When every recipe has its record, ``ROOT/curves.png`` draws the curves against samples and hours,
 and ``ROOT/table.md`` holds the comparison in the paper's layout (success and
 E_MPJPE, mean ± std over the scoring seeds, clean / noise 100 % / noise 200 % / crouching
-segments), with each pick's window, samples and hours. ``--release-to DIR`` then releases each
-run's pick at equal samples as ``DIR/<recipe>/`` (``recipes/release.py --skip-evaluation``: the
-actor and its config, the ONNX export and a card) and writes ``DIR/README.md`` with the table and
-each run's training command. Steps 2, 4 and 5 need the motions of
+segments), with each pick's window, samples and hours; with ``--release-to DIR``, ``DIR/README.md``
+holds the table and each run's training command (a release is ``recipes/release.py
+--skip-evaluation``: the actor and its config, the ONNX export and a card). Steps 2-4 need the motions of
 ``--validation`` never to have been trained on: they choose and score the picks.
 """
 
@@ -67,12 +71,13 @@ class Step:
     """One command of the study, and why it is next."""
 
     recipe: str
-    kind: str  # train | validate | pick | score
+    kind: str  # cost | train | validate | pick | score | record | release
     argv: tuple[str, ...]  # a python script and its flags
     note: str = ""
 
     def line(self) -> str:
-        what = f"copy {self.argv[1]} to {self.argv[2]}" if self.argv[0] == "copy" else f"python {' '.join(self.argv)}"
+        what = {"copy": lambda: f"copy {self.argv[1]} to {self.argv[2]}", "record": lambda: f"write {self.argv[1]}"}.get(
+            self.argv[0], lambda: f"python {' '.join(self.argv)}")()
         return f"== {self.recipe} {self.kind}{f' ({self.note})' if self.note else ''}: {what}"
 
 
@@ -109,10 +114,10 @@ def hours_at(iteration: float, s_per_iteration: float) -> float:
     return float(iteration) * s_per_iteration / 3600
 
 
-def equal_hours(curves: dict[str, list[dict]], pace: dict[str, float]) -> float:
-    """The fewest training hours any run takes for the whole budget, at its measured pace: the picks
-    at equal hours choose only among checkpoints reached within it."""
-    return min(max(hours_at(r["iteration"], pace[name]) for r in c) for name, c in curves.items())
+def equal_hours(pace: dict[str, float], iterations: int) -> float:
+    """The hours the cheapest recipe needs for the whole budget, at its measured pace: the picks at
+    equal hours choose only among the checkpoints each run reaches within them."""
+    return min(hours_at(iterations, s) for s in pace.values())
 
 
 def reached_within(train_hours: float, hours: float) -> bool:
@@ -122,6 +127,17 @@ def reached_within(train_hours: float, hours: float) -> bool:
 
 def within_hours(curve: list[dict], hours: float, s_per_iteration: float) -> list[dict]:
     return [r for r in curve if reached_within(hours_at(r["iteration"], s_per_iteration), hours)]
+
+
+RECORD = "study.json"  # one recipe's finished part of the study: its curve, picks and scores
+
+
+def record_path(root: Path, recipe: str, release_to: Path | None) -> Path | None:
+    """The recipe's record, in its run folder or else in its released folder; None before it is scored."""
+    for folder in (root / recipe, *([release_to / recipe] if release_to is not None else [])):
+        if (folder / RECORD).is_file():
+            return folder / RECORD
+    return None
 
 
 def train_step(root: Path, recipe: str, args, extra: list[str]) -> Step | None:
@@ -140,79 +156,120 @@ def train_step(root: Path, recipe: str, args, extra: list[str]) -> Step | None:
     return Step(recipe, "train", tuple(argv + extra), f"start, {args.iterations} iterations")
 
 
-def plan(root: Path, args, extra: list[str]) -> list[Step]:
-    """Every step still to run, in order, given what ``root`` holds now. Training is sequential: the
-    steps after an unfinished run's training wait for it (the next call plans them)."""
-    steps: list[Step] = []
-    curves: dict[str, list[dict]] = {}
-    for recipe in args.recipes:
-        step = train_step(root, recipe, args, extra)
-        if step is not None:
-            steps.append(step)
-            return steps
-        run = root / recipe
-        curve = read_curve(run / "validation" / "curve.csv")
-        if not curve_complete(curve, args.iterations, args.every):
-            steps.append(Step(recipe, "validate", (
-                str(HERE.parent / "benchmarks" / "validation_curve.py"), "--run", str(run), "--motions", *args.validation,
-                "--every", str(args.every), "--seeds", "2", "--out", str(run / "validation"))))
-            continue
-        curves[recipe] = curve
-    if len(curves) < len(args.recipes):
-        return steps  # picks at equal hours need every curve
-    from rgmt.training.config import resumable_flags
+def cost_step(root: Path, args, extra: list[str]) -> Step:
+    """Every recipe's iteration timed in one process, with the flags its run trains with."""
+    return Step("all", "cost", (
+        str(HERE.parent / "benchmarks" / "recipe_cost.py"), "--recipes", *args.recipes, "--preset", args.preset,
+        "--run.iterations", str(args.iterations), "--motions", *args.motions, *extra, "--out", str(root / "cost.json")),
+        "seconds per iteration, every recipe in one process")
 
+
+def finish_steps(root: Path, recipe: str, args, hours: float, pace: dict[str, float]) -> list[Step]:
+    """A trained run's validation, then its picks and their scores, then its record."""
+    run = root / recipe
+    curve = read_curve(run / "validation" / "curve.csv")
+    if not curve_complete(curve, args.iterations, args.every):
+        return [Step(recipe, "validate", (
+            str(HERE.parent / "benchmarks" / "validation_curve.py"), "--run", str(run), "--motions", *args.validation,
+            "--every", str(args.every), "--seeds", "2", "--out", str(run / "validation")))]
+    steps = []
+    for pick in PICKS:
+        out = run / f"pick_{pick}.pt"
+        # at equal hours a slower run may have fewer checkpoints than a window: a smaller window, the one, or none
+        window = args.window if pick == "equal_samples" else min(args.window, len(within_hours(curve, hours, pace[recipe])))
+        if window == 0:
+            continue
+        if not out.is_file():
+            note = pick + (f", {window} checkpoints within {hours:.2f} h" if pick == "equal_hours" else "")
+            if window < 2:
+                first = int(min(r["iteration"] for r in curve))
+                steps.append(Step(recipe, "pick", ("copy", str(run / "checkpoints" / f"iter_{first:06d}.pt"), str(out)), note))
+            else:
+                argv = [str(HERE / "average_checkpoints.py"), "--best-window", str(window), "--run", str(run), "--out", str(out)]
+                if pick == "equal_hours":
+                    argv += ["--curve", str(run / "validation" / "curve_equal_hours.csv")]
+                steps.append(Step(recipe, "pick", tuple(argv), note))
+        for score, flags in SCORES.items():
+            folder = run / "score" / f"{pick}_{score}"
+            if not (folder / "metrics.json").is_file():
+                steps.append(Step(recipe, "score", (
+                    str(HERE / "evaluate.py"), "--checkpoint", str(out), "--motions", *args.validation,
+                    "--seeds", str(args.score_seeds), "--first-seed", "2", "--quiet", *flags, "--out", str(folder)), f"{pick}, {score}"))
+    return steps or [Step(recipe, "record", ("record", str(run / RECORD)), "its curve, picks and scores")]
+
+
+def release_steps(root: Path, recipe: str, release_to: Path) -> list[Step]:
+    """The pick at equal samples released as ``DIR/<recipe>/``, then the record copied beside it."""
+    dst = release_to / recipe
+    steps = []
+    if not (dst / "policy.pt").is_file():
+        steps.append(Step(recipe, "release", (
+            str(HERE / "release.py"), "--checkpoint", str(root / recipe / "pick_equal_samples.pt"),
+            "--out", str(dst), "--skip-evaluation", "--overwrite-card"), "the pick at equal samples"))
+    return steps + [Step(recipe, "release", ("copy", str(root / recipe / RECORD), str(dst / RECORD)), "its record")]
+
+
+def plan(root: Path, args, extra: list[str]) -> list[Step]:
+    """Every step still to run, in order, given what ``root`` (and ``--release-to``) holds now: the
+    timing first, then each trained recipe finished, then the next run trained (a stopped one first).
+    A step whose inputs do not exist yet waits for the next call to plan it."""
     pace = read_pace(root)
     if set(args.recipes) - set(pace):
-        steps.append(Step("all", "cost", (
-            str(HERE.parent / "benchmarks" / "recipe_cost.py"), "--runs", *(str(root / r) for r in args.recipes),
-            "--out", str(root / "cost.json"), *resumable_flags(extra)), "seconds per iteration, every recipe in one process"))
-        return steps  # picks at equal hours need every recipe's pace
-    hours = equal_hours(curves, pace)
+        return [cost_step(root, args, extra)]
+    pace = {r: pace[r] for r in args.recipes}
+    hours = equal_hours(pace, args.iterations)
+    steps: list[Step] = []
+    untrained = []
     for recipe in args.recipes:
-        run = root / recipe
-        for pick in PICKS:
-            out = run / f"pick_{pick}.pt"
-            # at equal hours a slower run may have fewer checkpoints than a window: a smaller window, the one, or none
-            window = args.window if pick == "equal_samples" else min(args.window, len(within_hours(curves[recipe], hours, pace[recipe])))
-            if window == 0:
-                continue
-            if not out.is_file():
-                note = pick + (f", {window} checkpoints within {hours:.2f} h" if pick == "equal_hours" else "")
-                if window < 2:
-                    first = int(min(r["iteration"] for r in curves[recipe]))
-                    steps.append(Step(recipe, "pick", ("copy", str(run / "checkpoints" / f"iter_{first:06d}.pt"), str(out)), note))
-                else:
-                    argv = [str(HERE / "average_checkpoints.py"), "--best-window", str(window), "--run", str(run), "--out", str(out)]
-                    if pick == "equal_hours":
-                        argv += ["--curve", str(run / "validation" / "curve_equal_hours.csv")]
-                    steps.append(Step(recipe, "pick", tuple(argv), note))
-            for score, flags in SCORES.items():
-                folder = run / "score" / f"{pick}_{score}"
-                if not (folder / "metrics.json").is_file():
-                    steps.append(Step(recipe, "score", (
-                        str(HERE / "evaluate.py"), "--checkpoint", str(out), "--motions", *args.validation,
-                        "--seeds", str(args.score_seeds), "--first-seed", "2", "--quiet", *flags, "--out", str(folder)), f"{pick}, {score}"))
-    if args.release_to is not None and not steps:
-        for recipe in args.recipes:
-            if not (args.release_to / recipe / "policy.pt").is_file():
-                steps.append(Step(recipe, "release", (
-                    str(HERE / "release.py"), "--checkpoint", str(root / recipe / "pick_equal_samples.pt"),
-                    "--out", str(args.release_to / recipe), "--skip-evaluation", "--overwrite-card"), "the pick at equal samples"))
+        if record_path(root, recipe, args.release_to) is not None:
+            if args.release_to is not None and not (args.release_to / recipe / RECORD).is_file():
+                steps += release_steps(root, recipe, args.release_to)
+            continue
+        if train_step(root, recipe, args, extra) is None:
+            steps += finish_steps(root, recipe, args, hours, pace)
+        else:
+            untrained.append(recipe)
+    if untrained:
+        stopped = [r for r in untrained if last_iteration(root / r)]
+        steps.append(train_step(root, (stopped or untrained)[0], args, extra))
     return steps
 
 
-def release_readme(root: Path, recipes, table: str, preset: str) -> str:
+def make_record(root: Path, recipe: str, args, hours: float, pace: dict[str, float]) -> dict:
+    """What the table, the figure and a release's README need of one recipe, in one file that
+    outlives its run folder: the training command, the curve and its baselines, each pick's cost
+    and scores."""
+    run = root / recipe
+    cfg = json.loads((run / "config.json").read_text()) if (run / "config.json").is_file() else {}
+    r = cfg.get("run", {})
+    command = (f"python recipes/{recipe}.py --preset {args.preset} --motions {' '.join(r.get('motions', args.motions))} "
+               f"--run.iterations {r.get('iterations', args.iterations)}")
+    baselines = run / "validation" / "baselines.json"
+    picks = {}
+    for pick in PICKS:
+        path = run / f"pick_{pick}.pt"
+        if path.is_file():
+            picks[pick] = {"cost": {**_pick_cost(path), "s_per_iteration": pace[recipe]},
+                           **{s: _score(run / "score" / f"{pick}_{s}") for s in SCORES}}
+    curve = [{k: int(v) if k in ("iteration", "samples") else None if math.isnan(v) else v for k, v in row.items()}
+             for row in read_curve(run / "validation" / "curve.csv")]
+    return {"recipe": recipe, "command": command, "validation": list(args.validation), "s_per_iteration": pace[recipe],
+            "equal_hours_h": hours, "curve": curve,
+            "baselines": json.loads(baselines.read_text()) if baselines.is_file() else {}, "picks": picks}
+
+
+def read_records(root: Path, recipes, release_to: Path | None) -> dict[str, dict]:
+    return {r: json.loads(record_path(root, r, release_to).read_text()) for r in recipes}
+
+
+def release_readme(records: dict[str, dict], table: str) -> str:
     """``--release-to``'s README: the table, then each run's training command (from its config)."""
     lines = ["# The ablation study's picks", "",
              "Each folder holds one recipe's pick at equal samples (the mean of its best six consecutive validated "
              "checkpoints), released with `recipes/release.py --skip-evaluation`: `policy.pt` loads wherever a recipe "
              "takes `--checkpoint`. How they compare:", "", table, "## How each was trained", ""]
-    for recipe in recipes:
-        cfg = json.loads((root / recipe / "config.json").read_text()) if (root / recipe / "config.json").is_file() else {}
-        run = cfg.get("run", {})
-        lines += [f"- `{recipe}`: `python recipes/{recipe}.py --preset {preset} "
-                  f"--motions {' '.join(run.get('motions', []))} --run.iterations {run.get('iterations', '?')}`"]
+    for recipe, record in records.items():
+        lines += [f"- `{recipe}`: `{record['command']}`"]
     return "\n".join(lines) + "\n"
 
 
@@ -235,15 +292,22 @@ def write_curve_at_pace(root: Path, recipe: str, s_per_iteration: float, name: s
     return dst
 
 
-def write_equal_hours_curves(root: Path, recipes, hours: float, pace: dict[str, float]) -> None:
-    for recipe in recipes:
-        write_curve_at_pace(root, recipe, pace[recipe], "curve_equal_hours.csv", hours)
-
-
-def plot_curves(root: Path, recipes, pace: dict[str, float]) -> Path:
-    """``ROOT/curves.png``: every run's validation curve against samples and against hours at its pace
-    (``benchmarks/validation_curve.py --plot``, the zero-residual policy of the first run as a baseline)."""
-    paced = [str(write_curve_at_pace(root, r, pace[r], "curve_paced.csv")) for r in recipes]
+def plot_curves(root: Path, records: dict[str, dict]) -> Path:
+    """``ROOT/curves.png``: every recipe's validation curve against samples and against hours at its
+    pace (``benchmarks/validation_curve.py --plot`` on ``ROOT/curves/<recipe>/curve.csv``, the first
+    record's zero-residual policy as a baseline)."""
+    paced = []
+    for recipe, record in records.items():
+        rows = [{**row, "train_hours": hours_at(row["iteration"], record["s_per_iteration"])} for row in record["curve"]]
+        path = root / "curves" / recipe / "curve.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows([{k: "" if v is None else v for k, v in row.items()} for row in rows])
+        paced.append(str(path))
+    first = next(iter(records.values()))
+    (root / "curves" / next(iter(records)) / "baselines.json").write_text(json.dumps(first["baselines"], indent=2))
     out = root / "curves.png"
     subprocess.run([sys.executable, str(HERE.parent / "benchmarks" / "validation_curve.py"), "--plot", *paced, "--out", str(out),
                     "--title", "validation walks; hours at each recipe's measured seconds per iteration"], check=True,
@@ -309,18 +373,9 @@ def study_table(rows: dict[str, dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def collect(root: Path, recipes) -> dict[str, dict]:
-    rows = {}
-    pace = read_pace(root)
-    for recipe in recipes:
-        run = root / recipe
-        rows[recipe] = {}
-        for pick in PICKS:
-            path = run / f"pick_{pick}.pt"
-            if path.is_file():
-                rows[recipe][pick] = {"cost": {**_pick_cost(path), "s_per_iteration": pace.get(recipe)},
-                                      **{s: _score(run / "score" / f"{pick}_{s}") for s in SCORES}}
-    return rows
+def collect(records: dict[str, dict]) -> dict[str, dict]:
+    """The table's rows: each recipe's picks, as its record holds them."""
+    return {recipe: record["picks"] for recipe, record in records.items()}
 
 
 # ------------------------------------------------------------------------------------ command line
@@ -351,13 +406,17 @@ def main(argv=None) -> int:
         if args.dry_run or not steps:
             break
         step = steps[0]
+        pace = {r: read_pace(root)[r] for r in args.recipes} if step.kind != "cost" else {}
         if step.kind == "pick" and step.note.startswith("equal_hours"):
-            curves = {r: read_curve(root / r / "validation" / "curve.csv") for r in args.recipes}
-            pace = read_pace(root)
-            write_equal_hours_curves(root, args.recipes, equal_hours(curves, pace), pace)
+            write_curve_at_pace(root, step.recipe, pace[step.recipe], "curve_equal_hours.csv", equal_hours(pace, args.iterations))
         print(step.line(), flush=True)
-        if step.argv[0] == "copy":  # one checkpoint within the hours: it is the pick
+        if step.argv[0] == "copy":  # one checkpoint within the hours is the pick; a record goes beside its release
+            Path(step.argv[2]).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(step.argv[1], step.argv[2])
+            continue
+        if step.argv[0] == "record":
+            record = make_record(root, step.recipe, args, equal_hours(pace, args.iterations), pace)
+            Path(step.argv[1]).write_text(json.dumps(record, indent=2))
             continue
         rc = subprocess.call([sys.executable, *step.argv])
         if rc != 0:
@@ -372,15 +431,15 @@ def main(argv=None) -> int:
         if not steps:
             print("nothing left to run")
         return 0
-    table = study_table(collect(root, args.recipes))
+    records = read_records(root, args.recipes, args.release_to)
+    table = study_table(collect(records))
+    root.mkdir(parents=True, exist_ok=True)
     (root / "table.md").write_text(table)
     print(table)
     print(f"wrote {root / 'table.md'}")
-    pace = read_pace(root)
-    if not set(args.recipes) - set(pace):
-        print(f"wrote {plot_curves(root, args.recipes, pace)}")
+    print(f"wrote {plot_curves(root, records)}")
     if args.release_to is not None:
-        (args.release_to / "README.md").write_text(release_readme(root, args.recipes, table, args.preset))
+        (args.release_to / "README.md").write_text(release_readme(records, table))
         print(f"wrote {args.release_to / 'README.md'}")
     return 0
 

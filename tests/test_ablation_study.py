@@ -1,11 +1,13 @@
 """recipes/ablation_study.py: what it runs next from what its folder holds, the picks at equal
-hours, and the table (no training here: the folders are made by hand)."""
+hours, the records that outlive a run folder, and the table (no training here: the folders are
+made by hand)."""
 
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import shutil
 
 import pytest
 import torch
@@ -33,13 +35,20 @@ def finish_training(root, recipe, iterations=600):
         (ck / name).write_bytes(b"")
 
 
+def write_pace(root, hours_per_100):
+    """``cost.json`` as the cost step writes it: each recipe's measured pace (hours per 100 iterations)."""
+    root.mkdir(parents=True, exist_ok=True)
+    doc = {"meta": {}, "recipes": {r: {"s_per_iteration": h * 3600 / 100} for r, h in hours_per_100.items()}}
+    (root / "cost.json").write_text(json.dumps(doc))
+
+
+def pace_all(study, root, mlp=0.2, others=0.3, **kw):
+    write_pace(root, {r: kw.get(r, mlp if r == "train_mlp_baseline" else others) for r in study.RECIPES})
+
+
 def write_curve(root, recipe, hours_per_100, iterations=600, success=None):
-    """A validation curve, and the recipe's measured pace in ``cost.json`` (``hours_per_100``); the
-    logged hours in the curve are made up and differ, as a run's that shared its machine would."""
-    cost = root / "cost.json"
-    doc = json.loads(cost.read_text()) if cost.is_file() else {"meta": {}, "recipes": {}}
-    doc["recipes"][recipe] = {"s_per_iteration": hours_per_100 * 3600 / 100}
-    cost.write_text(json.dumps(doc))
+    """A validation curve whose logged hours are made up and differ from the pace, as a run's that
+    shared its machine would."""
     path = root / recipe / "validation" / "curve.csv"
     path.parent.mkdir(parents=True)
     fields = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg")
@@ -52,7 +61,21 @@ def write_curve(root, recipe, hours_per_100, iterations=600, success=None):
                         "survival": s, "mpjpe_mm": 60.0, "heading_deg": 10.0})
 
 
-def test_an_empty_folder_starts_the_first_recipe(study, tmp_path):
+def test_nothing_trains_before_every_recipe_is_timed_in_one_process(study, tmp_path):
+    extra = ["--run.torch_threads", "2", "--ppo.lr", "0.001"]
+    (step,) = study.plan(tmp_path, args_for(study), extra)
+    assert step.kind == "cost" and step.argv[0].endswith("recipe_cost.py")
+    argv = step.argv
+    assert argv[argv.index("--recipes") + 1: argv.index("--preset")] == study.RECIPES
+    assert argv[argv.index("--preset") + 1] == "corpus_cpu" and argv[argv.index("--run.iterations") + 1] == "600"
+    assert "walks.json:train" in argv and argv[-2:] == ("--out", str(tmp_path / "cost.json"))
+    assert all(flag in argv for flag in extra)  # timed with the flags every run starts with
+    write_pace(tmp_path, {r: 0.3 for r in study.RECIPES if r != "train_mlp_baseline"})
+    assert [s.kind for s in study.plan(tmp_path, args_for(study), extra)] == ["cost"]  # one recipe untimed: all again
+
+
+def test_then_the_first_recipe_trains(study, tmp_path):
+    pace_all(study, tmp_path)
     steps = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2"])
     assert [s.kind for s in steps] == ["train"]
     argv = steps[0].argv
@@ -61,18 +84,21 @@ def test_an_empty_folder_starts_the_first_recipe(study, tmp_path):
     assert "walks.json:train" in argv and argv[-2:] == ("--run.torch_threads", "2")
 
 
-def test_a_stopped_run_resumes_with_resumable_flags_only(study, tmp_path):
-    ck = tmp_path / "train_full" / "checkpoints"
+def test_a_stopped_run_resumes_with_resumable_flags_only_before_a_new_one_starts(study, tmp_path):
+    pace_all(study, tmp_path)
+    ck = tmp_path / "ablate_selfattn" / "checkpoints"
     ck.mkdir(parents=True)
     (ck / "iter_000200.pt").write_bytes(b"")
     (ck / "last.pt").write_bytes(b"")
     (step,) = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2", "--ppo.lr", "0.001"])
+    assert step.recipe == "ablate_selfattn"  # train_full has not started: the stopped run goes first
     assert step.argv[1:3] == ("--resume", str(ck / "last.pt"))
     assert "--run.torch_threads" in step.argv and "--ppo.lr" not in step.argv  # a resume keeps the run's config
     assert "200" in step.note
 
 
-def test_finished_runs_are_validated_while_the_next_trains(study, tmp_path):
+def test_a_trained_run_is_validated_before_the_next_trains(study, tmp_path):
+    pace_all(study, tmp_path)
     finish_training(tmp_path, "train_full")
     steps = study.plan(tmp_path, args_for(study), [])
     assert [(s.recipe, s.kind) for s in steps] == [("train_full", "validate"), ("ablate_selfattn", "train")]
@@ -81,66 +107,104 @@ def test_finished_runs_are_validated_while_the_next_trains(study, tmp_path):
     assert "walks.json:validation" in v and v[v.index("--out") + 1] == str(tmp_path / "train_full" / "validation")
 
 
-def test_picks_wait_for_every_curve_then_cover_both_budgets(study, tmp_path):
-    args = args_for(study)
-    for k, recipe in enumerate(study.RECIPES):
-        finish_training(tmp_path, recipe)
-        write_curve(tmp_path, recipe, hours_per_100=0.2 if recipe == "train_mlp_baseline" else 0.3)
-    steps = study.plan(tmp_path, args, [])
+def test_a_validated_run_is_picked_and_scored_at_both_budgets_before_the_next_trains(study, tmp_path):
+    pace_all(study, tmp_path)  # the MLP is the cheapest: 6 x 0.2 h = 1.2 h for the whole budget
+    finish_training(tmp_path, "train_full")
+    write_curve(tmp_path, "train_full", hours_per_100=0.3)
+    steps = study.plan(tmp_path, args_for(study), [])
+    assert steps[-1].kind == "train" and steps[-1].recipe == "ablate_selfattn"
     picks = [s for s in steps if s.kind == "pick"]
     scores = [s for s in steps if s.kind == "score"]
-    assert len(picks) == 2 * len(study.RECIPES) and len(scores) == 2 * 3 * len(study.RECIPES)
-    pace = study.read_pace(tmp_path)
-    hours = study.equal_hours({r: study.read_curve(tmp_path / r / "validation" / "curve.csv") for r in study.RECIPES}, pace)
-    assert hours == pytest.approx(1.2)  # the MLP's whole budget: 6 x 0.2 h
-    eh = [s for s in picks if "equal_hours" in s.note]
-    assert all("--curve" in s.argv for s in eh) and all("1.20 h" in s.note for s in eh)
+    assert {s.recipe for s in picks + scores} == {"train_full"} and len(picks) == 2 and len(scores) == 2 * 3
+    assert study.equal_hours(study.read_pace(tmp_path), 600) == pytest.approx(1.2)  # known before the MLP trains
+    (eh,) = [s for s in picks if "equal_hours" in s.note]
+    assert "--curve" in eh.argv and "3 checkpoints within 1.20 h" in eh.note  # a window of 3 among the 4 reached
     noisy = [s for s in scores if s.note.endswith("noise200")]
     assert all(s.argv[s.argv.index("--cmd-noise") + 1] == "2.0" and "--noisy-pd-anchor" in s.argv for s in noisy)
     assert all(s.argv[s.argv.index("--first-seed") + 1] == "2" for s in scores)
-    # the equal-hours curves keep only what was reached within those hours
-    study.write_equal_hours_curves(tmp_path, study.RECIPES, hours, pace)
-    full = study.read_curve(tmp_path / "train_full" / "validation" / "curve_equal_hours.csv")
+    # the equal-hours curve keeps only what was reached within those hours, at the measured pace
+    path = study.write_curve_at_pace(tmp_path, "train_full", study.read_pace(tmp_path)["train_full"], "curve_equal_hours.csv", 1.2)
+    full = study.read_curve(path)
     assert [int(r["iteration"]) for r in full] == [100, 200, 300, 400]  # 0.3 h each: 1.2 h at 400
-    assert full[-1]["train_hours"] == pytest.approx(1.2)  # at the measured pace, not the logged 2.8 h
-    mlp = study.read_curve(tmp_path / "train_mlp_baseline" / "validation" / "curve_equal_hours.csv")
-    assert len(mlp) == 6
+    assert full[-1]["train_hours"] == pytest.approx(1.2)  # not the logged 2.8 h
 
 
-def test_picks_wait_for_every_recipe_timed_in_one_process(study, tmp_path):
-    for recipe in study.RECIPES:
+def test_a_slower_run_gets_a_smaller_window_at_equal_hours(study, tmp_path):
+    args = args_for(study, window=6)
+    pace_all(study, tmp_path, mlp=0.1, train_full=0.5, ablate_cnn_histenc=0.7)  # equal hours: 0.6 h
+    for recipe in ("ablate_selfattn", "train_full", "ablate_cnn_histenc"):
         finish_training(tmp_path, recipe)
         write_curve(tmp_path, recipe, hours_per_100=0.3)
-    (tmp_path / "cost.json").unlink()
-    steps = study.plan(tmp_path, args_for(study), ["--run.torch_threads", "2", "--ppo.lr", "0.001"])
-    assert [s.kind for s in steps] == ["cost"]
-    argv = steps[0].argv
-    assert argv[0].endswith("recipe_cost.py") and argv[argv.index("--out") + 1] == str(tmp_path / "cost.json")
-    runs = argv[argv.index("--runs") + 1: argv.index("--out")]
-    assert runs == tuple(str(tmp_path / r) for r in study.RECIPES)
-    assert "--run.torch_threads" in argv and "--ppo.lr" not in argv  # each run is timed with its own config
+    steps = study.plan(tmp_path, args, [])
+    picks = {(s.recipe, s.note.split(",")[0]): s for s in steps if s.kind == "pick"}
+    assert picks["ablate_selfattn", "equal_hours"].argv[2] == "2"  # 0.3 h each: two checkpoints by 0.6 h
+    only = picks["train_full", "equal_hours"]  # 0.5 h each: one checkpoint by 0.6 h, which is the pick
+    assert only.argv[0] == "copy" and only.argv[1].endswith("iter_000100.pt") and "copy" in only.line()
+    # 0.7 h each: nothing by 0.6 h, so no pick and no score at equal hours
+    assert ("ablate_cnn_histenc", "equal_hours") not in picks and ("ablate_cnn_histenc", "equal_samples") in picks
+    assert not [s for s in steps if s.recipe == "ablate_cnn_histenc" and s.note.startswith("equal_hours")]
 
 
-def test_the_curves_are_drawn_against_hours_at_each_recipes_pace(study, tmp_path):
+def scored_run(study, root, recipe, success=0.5):
+    """A run folder with its curve, both picks (tiny checkpoints) and every score."""
+    finish_training(root, recipe)
+    write_curve(root, recipe, hours_per_100=0.3)
+    (root / recipe / "validation" / "baselines.json").write_text(json.dumps({"zero-residual": {"success": 0.0, "survival": 0.2, "mpjpe_mm": 90.0, "heading_deg": 20.0}}))
+    for pick in study.PICKS:
+        torch.save({"config": {"run": {"num_envs": 256}, "ppo": {"steps_per_env": 24}}, "iteration": 600,
+                    "history": {"perf/iteration_s": [[i, 3.6] for i in range(1, 601)]}, "averaged": {"iterations": [400, 500, 600]}},
+                   root / recipe / f"pick_{pick}.pt")
+        for score in study.SCORES:
+            write_metrics(root / recipe / "score" / f"{pick}_{score}", success, 60.0, 0.5)
+
+
+def write_metrics(folder, success, mpjpe, crouching):
+    folder.mkdir(parents=True)
+    doc = {"policies": {"p": {"aggregate": {"success": success, "success_std": 0.02, "mpjpe_mm": mpjpe, "mpjpe_mm_std": 1.5},
+                              "meta": {"segment_kinds": {"all": {"crouching": {"segments": 7, "success": crouching}}}}}}}
+    (folder / "metrics.json").write_text(json.dumps(doc))
+
+
+def test_a_scored_run_is_recorded_released_and_outlives_its_run_folder(study, tmp_path):
+    root, released = tmp_path / "study", tmp_path / "released"
+    args = args_for(study, release_to=released)
+    pace_all(study, root)
+    scored_run(study, root, "train_full")
+    steps = study.plan(root, args, [])
+    assert [(s.recipe, s.kind) for s in steps] == [("train_full", "record"), ("ablate_selfattn", "train")]
+    record = study.make_record(root, "train_full", args, 1.2, study.read_pace(root))
+    assert record["picks"]["equal_hours"]["clean"]["success"] == 0.5 and record["picks"]["equal_samples"]["cost"]["window"] == "400-600"
+    assert len(record["curve"]) == 6 and record["baselines"]["zero-residual"]["success"] == 0.0
+    assert record["command"].startswith("python recipes/train_full.py --preset corpus_cpu --motions walks.json:train")
+    (root / "train_full" / "study.json").write_text(json.dumps(record))
+    rel = study.plan(root, args, [])[:2]
+    assert [s.kind for s in rel] == ["release", "release"] and rel[0].argv[0].endswith("release.py")
+    assert rel[1].argv == ("copy", str(root / "train_full" / "study.json"), str(released / "train_full" / "study.json"))
+    # on a new machine the run folders are gone: the released record keeps the recipe done
+    (released / "train_full").mkdir(parents=True)
+    (released / "train_full" / "study.json").write_text(json.dumps(record))
+    shutil.rmtree(root / "train_full")
+    steps = study.plan(root, args, [])
+    assert [(s.recipe, s.kind) for s in steps] == [("ablate_selfattn", "train")]
+
+
+def test_the_curves_are_drawn_from_the_records_against_hours_at_each_recipes_pace(study, tmp_path):
     pytest.importorskip("matplotlib")
-    recipes = ("train_full", "train_mlp_baseline")
-    for recipe, h in zip(recipes, (0.3, 0.2)):
-        write_curve(tmp_path, recipe, hours_per_100=h)
-    out = study.plot_curves(tmp_path, recipes, study.read_pace(tmp_path))
+    args = args_for(study, recipes=["train_full", "train_mlp_baseline"])
+    write_pace(tmp_path, {"train_full": 0.3, "train_mlp_baseline": 0.2})
+    for recipe in args.recipes:
+        scored_run(study, tmp_path, recipe)
+    pace = study.read_pace(tmp_path)
+    records = {r: study.make_record(tmp_path, r, args, 1.2, pace) for r in args.recipes}
+    out = study.plot_curves(tmp_path, records)
     assert out == tmp_path / "curves.png" and out.stat().st_size > 10_000
-    mlp = study.read_curve(tmp_path / "train_mlp_baseline" / "validation" / "curve_paced.csv")
+    mlp = study.read_curve(tmp_path / "curves" / "train_mlp_baseline" / "curve.csv")
     assert [r["train_hours"] for r in mlp] == pytest.approx([0.2 * k for k in range(1, 7)])
 
 
 def test_the_table_reads_the_scores(study, tmp_path):
-    def metrics(folder, success, mpjpe, crouching):
-        folder.mkdir(parents=True)
-        doc = {"policies": {"p": {"aggregate": {"success": success, "success_std": 0.02, "mpjpe_mm": mpjpe, "mpjpe_mm_std": 1.5},
-                                  "meta": {"segment_kinds": {"all": {"crouching": {"segments": 7, "success": crouching}}}}}}}
-        (folder / "metrics.json").write_text(json.dumps(doc))
-
-    metrics(tmp_path / "clean", 0.7, 55.0, 2 / 7)
-    metrics(tmp_path / "noise100", 0.6, 58.0, 0.0)
+    write_metrics(tmp_path / "clean", 0.7, 55.0, 2 / 7)
+    write_metrics(tmp_path / "noise100", 0.6, 58.0, 0.0)
     clean, n100 = study._score(tmp_path / "clean"), study._score(tmp_path / "noise100")
     assert clean["success"] == 0.7 and clean["crouching_segments"] == 7
     cost = {"window": "1000-1500", "last_iteration": 1500, "samples_m": 9.2, "logged_hours": 2.0, "s_per_iteration": 3.6}
@@ -163,23 +227,6 @@ def test_a_budget_below_one_window_is_a_user_error(study, tmp_path):
     with pytest.raises(FlagValueError, match="--iterations"):
         study.main(["--root", str(tmp_path), "--motions", "a.csv", "--validation", "b.csv", "--iterations", "300"])
     assert study.main(["--root", str(tmp_path), "--motions", "a.csv", "--validation", "b.csv", "--dry-run"]) == 0
-
-
-def test_a_slower_run_gets_a_smaller_window_at_equal_hours(study, tmp_path):
-    args = args_for(study, window=6)
-    for recipe in study.RECIPES:
-        finish_training(tmp_path, recipe)
-        hours = {"train_mlp_baseline": 0.1, "train_full": 0.5, "ablate_cnn_histenc": 0.7}.get(recipe, 0.3)
-        write_curve(tmp_path, recipe, hours_per_100=hours)
-    steps = study.plan(tmp_path, args, [])
-    picks = {(s.recipe, s.note.split(",")[0]): s for s in steps if s.kind == "pick"}
-    assert picks["train_mlp_baseline", "equal_hours"].argv[2] == "6"  # its whole curve: 0.6 h
-    assert picks["ablate_selfattn", "equal_hours"].argv[2] == "2"  # 0.3 h each: two checkpoints by 0.6 h
-    only = picks["train_full", "equal_hours"]  # 0.5 h each: one checkpoint by 0.6 h, which is the pick
-    assert only.argv[0] == "copy" and only.argv[1].endswith("iter_000100.pt") and "copy" in only.line()
-    # 0.7 h each: nothing by 0.6 h, so no pick and no score at equal hours
-    assert ("ablate_cnn_histenc", "equal_hours") not in picks and ("ablate_cnn_histenc", "equal_samples") in picks
-    assert not [s for s in steps if s.recipe == "ablate_cnn_histenc" and s.note.startswith("equal_hours")]
 
 
 @pytest.mark.slow
@@ -205,6 +252,7 @@ def test_the_study_runs_end_to_end_at_smoke_scale(tmp_path):
     table = (root / "table.md").read_text()
     assert "full model (`train_full`)" in table and "At equal training hours" in table
     assert (root / "curves.png").is_file() and (root / "cost.json").is_file()
+    assert all((tmp_path / "released" / r / "study.json").is_file() for r in ("train_full", "train_mlp_baseline"))
     readme = (tmp_path / "released" / "README.md").read_text()
     assert table in readme and "python recipes/train_mlp_baseline.py" in readme
     from rgmt.evaluation import load_checkpoint_policy

@@ -96,6 +96,12 @@ def test_shipped_release(folder, shared_motions):
     card = (folder / "MODEL_CARD.md").read_text()
     recipe = load_checkpoint(folder / "policy.pt")["config"]["run"]["name"]
     assert "## Evaluation" in card and f"python recipes/{recipe}.py" in card
+    if folder.parent.name == "ablations":  # a study's pick: its record says which window it averaged
+        ckpt = load_checkpoint(folder / "policy.pt")
+        record = json.loads((folder / "study.json").read_text())
+        assert record["recipe"] == folder.name == recipe and record["command"].startswith(f"python recipes/{recipe}.py")
+        its = ckpt["release"].get("averaged", {}).get("iterations") or [ckpt["iteration"]]
+        assert record["picks"]["equal_samples"]["cost"]["window"] == f"{its[0]}-{its[-1]}"
     check_release(folder, [f"{shared_motions / 'walk1_subject1.csv'}[0:60]"])
 
 
