@@ -259,7 +259,9 @@ def make_record(root: Path, recipe: str, args, hours: float, pace: dict[str, flo
 
 
 def read_records(root: Path, recipes, release_to: Path | None) -> dict[str, dict]:
-    return {r: json.loads(record_path(root, r, release_to).read_text()) for r in recipes}
+    """The records there are, in ``recipes`` order (all of them once the study is done)."""
+    paths = {r: record_path(root, r, release_to) for r in recipes}
+    return {r: json.loads(path.read_text()) for r, path in paths.items() if path is not None}
 
 
 def release_readme(records: dict[str, dict], table: str) -> str:
@@ -395,7 +397,7 @@ def main(argv=None) -> int:
     p.add_argument("--score-seeds", type=int, default=4, help="fresh noise seeds (from 2) that score a pick")
     p.add_argument("--release-to", type=Path, default=None, metavar="DIR",
                    help="after the table: release each pick at equal samples as DIR/<recipe>/ and write DIR/README.md")
-    p.add_argument("--dry-run", action="store_true", help="print the steps still to run and stop")
+    p.add_argument("--dry-run", action="store_true", help="print the steps still to run, and the table of the recipes done so far")
     args = p.parse_args(argv)
     if args.iterations < args.every * args.window:
         raise FlagValueError(f"--iterations is {args.iterations}", "on the command line",
@@ -430,6 +432,10 @@ def main(argv=None) -> int:
             print(step.line())
         if not steps:
             print("nothing left to run")
+        records = read_records(root, args.recipes, args.release_to)
+        if records and steps:  # the table so far, of the recipes already done
+            print(f"\nso far ({len(records)} of {len(args.recipes)} recipes):\n")
+            print(study_table(collect(records)))
         return 0
     records = read_records(root, args.recipes, args.release_to)
     table = study_table(collect(records))

@@ -186,6 +186,9 @@ def test_a_scored_run_is_recorded_released_and_outlives_its_run_folder(study, tm
     shutil.rmtree(root / "train_full")
     steps = study.plan(root, args, [])
     assert [(s.recipe, s.kind) for s in steps] == [("ablate_selfattn", "train")]
+    records = study.read_records(root, args.recipes, released)
+    assert list(records) == ["train_full"]  # the table so far (--dry-run prints it)
+    assert "| full model (`train_full`) | 50.0 ± 2.0 % / 60.0 ± 1.5 mm |" in study.study_table(study.collect(records))
 
 
 def test_the_curves_are_drawn_from_the_records_against_hours_at_each_recipes_pace(study, tmp_path):
