@@ -29,7 +29,7 @@ recipe (``--recipes``, default all five), in order, one recipe finished before t
    noise at 100 % and 200 % of Table I with the noisy PD anchor (``recipes/evaluate.py``);
 5. **record** its curve, picks and scores in ``ROOT/<recipe>/study.json`` and, with
    ``--release-to DIR``, release its pick at equal samples as ``DIR/<recipe>/`` with that record
-   beside it. A recipe with a record counts as done, in ``ROOT`` or in ``DIR``: a study continued on
+   beside it and the scores on its model card. A recipe with a record counts as done, in ``ROOT`` or in ``DIR``: a study continued on
    another machine, where the run folders are gone, keeps every recipe it released.
 
 When every recipe has its record, ``ROOT/curves.png`` draws the curves against samples and hours,
@@ -60,7 +60,7 @@ RECIPES = ("train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fal
 # the paper's names for the rows of its Tables (b) and (c)
 ROW_NAMES = {"train_full": "full model", "ablate_selfattn": "self-attention command encoder",
              "ablate_cnn_histenc": "CNN history encoder", "ablate_no_fall_recovery": "no fall recovery",
-             "train_mlp_baseline": "MLP (no history or command encoder)"}
+             "train_mlp_baseline": "plain MLP on the current frame (no history, no window, no fall recovery)"}
 SCORES = {"clean": (), "noise100": ("--cmd-noise", "1.0", "--noisy-pd-anchor"),
           "noise200": ("--cmd-noise", "2.0", "--noisy-pd-anchor")}
 PICKS = ("equal_samples", "equal_hours")
@@ -130,6 +130,7 @@ def within_hours(curve: list[dict], hours: float, s_per_iteration: float) -> lis
 
 
 RECORD = "study.json"  # one recipe's finished part of the study: its curve, picks and scores
+NOTES = "card_notes.md"  # what its release's model card says of it (recipes/release.py --card-notes)
 
 
 def record_path(root: Path, recipe: str, release_to: Path | None) -> Path | None:
@@ -204,8 +205,8 @@ def release_steps(root: Path, recipe: str, release_to: Path) -> list[Step]:
     steps = []
     if not (dst / "policy.pt").is_file():
         steps.append(Step(recipe, "release", (
-            str(HERE / "release.py"), "--checkpoint", str(root / recipe / "pick_equal_samples.pt"),
-            "--out", str(dst), "--skip-evaluation", "--overwrite-card"), "the pick at equal samples"))
+            str(HERE / "release.py"), "--checkpoint", str(root / recipe / "pick_equal_samples.pt"), "--out", str(dst),
+            "--skip-evaluation", "--card-notes", str(root / recipe / NOTES), "--overwrite-card"), "the pick at equal samples"))
     return steps + [Step(recipe, "release", ("copy", str(root / recipe / RECORD), str(dst / RECORD)), "its record")]
 
 
@@ -256,6 +257,37 @@ def make_record(root: Path, recipe: str, args, hours: float, pace: dict[str, flo
     return {"recipe": recipe, "command": command, "validation": list(args.validation), "s_per_iteration": pace[recipe],
             "equal_hours_h": hours, "curve": curve,
             "baselines": json.loads(baselines.read_text()) if baselines.is_file() else {}, "picks": picks}
+
+
+def card_notes(record: dict, score_seeds: int) -> str:
+    """The model card's summary, results and protocol for a study's pick, from its record: the
+    release recipe does not evaluate it (``--skip-evaluation``), the study did."""
+    recipe, picks = record["recipe"], record["picks"]
+    cost = picks["equal_samples"]["cost"]
+    validation = " ".join(f"`{m}`" for m in record["validation"])
+    lines = ["## Summary", "",
+             f"The ablation study's pick for `{recipe}` ({ROW_NAMES.get(recipe, recipe)}): the mean of the "
+             f"{cost.get('checkpoints', 'six')} consecutive validated checkpoints with its best validation success ({cost['window']}), after "
+             f"{cost['samples_m']:.1f} M samples (`{record['command']}`). One arm of the paper's Tables (b) and (c) at CPU "
+             "scale, released to be checked and compared with the other recipes' picks (`pretrained/ablations/README.md`), "
+             "not to drive a robot.", "",
+             "## Results", "",
+             f"On {validation}, motions no run of the study trained on; mean ± std over {score_seeds} fresh seeds:", "",
+             "| pick | clean | noise 100 % | noise 200 % | crouching (clean) |", "| --- | --- | --- | --- | --- |"]
+    for pick, p in picks.items():
+        c = p.get("clean")
+        crouch = "-" if not c or c["crouching"] is None else f"{100 * c['crouching']:.1f} % of {c['crouching_segments']}"
+        label = {"equal_samples": "this one (equal samples)", "equal_hours": f"equal hours ({record['equal_hours_h']:.2f} h)"}[pick]
+        lines.append(f"| {label}, {p['cost']['window']} | {_cell(c)} | {_cell(p.get('noise100'))} | {_cell(p.get('noise200'))} | {crouch} |")
+    for name, b in record.get("baselines", {}).items():
+        lines += ["", f"The `{name}` policy on the same walks (validation protocol, 2 seeds): {100 * b['success']:.1f} % "
+                  f"success, {b['mpjpe_mm']:.1f} mm."]
+    lines += ["", "## Evaluation protocol", "",
+              f"`recipes/evaluate.py --checkpoint PICK --motions {' '.join(record['validation'])} --seeds {score_seeds} "
+              "--first-seed 2` (10-s segments from each clip's first frame, falls count as failures), then the same with "
+              "`--cmd-noise 1.0 --noisy-pd-anchor` and `--cmd-noise 2.0 --noisy-pd-anchor` (the paper's Table I noise). "
+              "Crouching: the segments whose reference pelvis goes below 0.6 m. Written by `recipes/ablation_study.py`."]
+    return "\n".join(lines) + "\n"
 
 
 def read_records(root: Path, recipes, release_to: Path | None) -> dict[str, dict]:
@@ -336,7 +368,8 @@ def _pick_cost(path: Path) -> dict:
     ckpt = load_checkpoint(path)
     samples, hours = training_cost(ckpt)
     its = ckpt.get("averaged", {}).get("iterations", [ckpt.get("iteration")])
-    return {"window": f"{its[0]}-{its[-1]}", "last_iteration": int(its[-1]), "samples_m": samples / 1e6, "logged_hours": hours}
+    return {"window": f"{its[0]}-{its[-1]}", "checkpoints": len(its), "last_iteration": int(its[-1]), "samples_m": samples / 1e6,
+            "logged_hours": hours}
 
 
 def _cell(s: dict | None) -> str:
@@ -419,6 +452,7 @@ def main(argv=None) -> int:
         if step.argv[0] == "record":
             record = make_record(root, step.recipe, args, equal_hours(pace, args.iterations), pace)
             Path(step.argv[1]).write_text(json.dumps(record, indent=2))
+            (root / step.recipe / NOTES).write_text(card_notes(record, args.score_seeds))
             continue
         rc = subprocess.call([sys.executable, *step.argv])
         if rc != 0:

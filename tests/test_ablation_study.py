@@ -191,6 +191,24 @@ def test_a_scored_run_is_recorded_released_and_outlives_its_run_folder(study, tm
     assert "| full model (`train_full`) | 50.0 ± 2.0 % / 60.0 ± 1.5 mm |" in study.study_table(study.collect(records))
 
 
+def test_a_released_pick_carries_the_studys_scores_on_its_card(study, tmp_path):
+    from rgmt.evaluation.model_card import model_card, parse_card_notes
+
+    args = args_for(study)
+    pace_all(study, tmp_path)
+    scored_run(study, tmp_path, "train_mlp_baseline", success=0.61)
+    record = study.make_record(tmp_path, "train_mlp_baseline", args, 1.2, study.read_pace(tmp_path))
+    assert record["picks"]["equal_samples"]["cost"]["checkpoints"] == 3
+    notes = parse_card_notes(study.card_notes(record, 4))
+    assert {"summary", "results", "evaluation"} <= set(notes)
+    card = model_card("train_mlp_baseline", {"samples": 1, "train_hours": 0.1}, None, path="pretrained/ablations/train_mlp_baseline",
+                      notes=notes)
+    results = card[card.index("## Results"): card.index("## Use it")]
+    assert "61.0 ± 2.0 % / 60.0 ± 1.5 mm" in results and "equal hours (1.20 h), 400-600" in results
+    assert "Not evaluated." not in results and "**Evaluated outside the release recipe**" in card
+    assert "`zero-residual` policy on the same walks" in results and "--seeds 4 --first-seed 2" in card
+
+
 def test_the_curves_are_drawn_from_the_records_against_hours_at_each_recipes_pace(study, tmp_path):
     pytest.importorskip("matplotlib")
     args = args_for(study, recipes=["train_full", "train_mlp_baseline"])

@@ -232,6 +232,9 @@ def _summary(metrics, held, runs, notes) -> list[str]:
     lines = [notes["summary"]] if "summary" in notes else [
         f"A whole-body motion tracker for the Unitree G1 in MuJoCo, trained with rgmt: it follows a reference "
         f"motion with 29 joint targets{rate}. Trained on {_describe_motions(runs[0])}."]
+    if not metrics and "results" in notes:  # evaluated elsewhere (an ablation study's scores): the author's results
+        return [*lines, "", "**Evaluated outside the release recipe** (`--skip-evaluation`): the results below are "
+                "those its author measured, not tables `recipes/release.py` wrote."]
     if not metrics:
         return [*lines, "", "**Not evaluated**: no evaluation came with this release (`--skip-evaluation`, and no "
                 "`evaluation/metrics.json` in its folder), so the card has no results yet."]
@@ -260,10 +263,10 @@ def _segment_s(metrics: Mapping) -> float:
 
 def _results(metrics, held, stale, notes) -> list[str]:
     lines = ["## Results", ""]
-    if not metrics:
+    if not metrics and "results" not in notes:
         lines += ["Not evaluated. `recipes/release.py` without `--skip-evaluation` writes the tables here "
                   "(`recipes/evaluate.py` on `--motions`, against the zero-residual policy and every `--peer`)."]
-    else:
+    elif metrics:
         mine, _, _ = _roles(metrics)
         r = metrics["policies"][mine]
         labels = {s: f"**{s}** ({'held out, never trained on' if s in held else 'trained on'}; "
@@ -276,7 +279,7 @@ def _results(metrics, held, stale, notes) -> list[str]:
                   f"{_n(_seeds(metrics), 'observation-noise seed')} (the protocol is [below](#evaluation-protocol)); "
                   "the same tables are in `evaluation.md`.", "", markdown_tables(metrics, labels).rstrip()]
     if "results" in notes:
-        lines += ["", notes["results"]]
+        lines += ["", notes["results"]] if metrics else [notes["results"]]
     return lines
 
 
@@ -344,7 +347,8 @@ def _limits(metrics, held, config, low_success, notes) -> list[str]:
             items.append("- The evaluation recorded no segment kinds (upright, crouching, floating start); "
                          "`python benchmarks/fall_context.py --metrics evaluation/metrics.json` gives them.")
     else:
-        items.append("- Not evaluated: what it fails at is unknown; the limits below come from its training config.")
+        items.append("- Not evaluated by the release recipe: the limits below come from its training config"
+                     + (", the results above from its author." if "results" in notes else "; what it fails at is unknown."))
     if config:
         env, tr = config.get("env", {}), config.get("transforms", {})
         if not env.get("domain_randomization", {}).get("enabled", False):
@@ -428,7 +432,7 @@ def _evaluation(path, metrics, motions, peers, config, notes) -> list[str]:
     p = path.rstrip("/")
     lines = ["## Evaluation protocol", ""]
     if not metrics:
-        lines += ["Not evaluated."]
+        lines += [] if "evaluation" in notes else ["Not evaluated."]
     else:
         info = metrics.get("info", {})
         _, baseline, rows = _roles(metrics)
@@ -457,7 +461,7 @@ def _evaluation(path, metrics, motions, peers, config, notes) -> list[str]:
                          "(checked to be evaluated alike).")
         lines += ["", "Command (written by `recipes/release.py`, files in `evaluation/`):", "", "```bash", cmd, "```"]
     if "evaluation" in notes:
-        lines += ["", notes["evaluation"]]
+        lines += ["", notes["evaluation"]] if metrics else [notes["evaluation"]]
     return lines
 
 
