@@ -60,7 +60,7 @@ RECIPES = ("train_full", "ablate_selfattn", "ablate_cnn_histenc", "ablate_no_fal
 # the paper's names for the rows of its Tables (b) and (c)
 ROW_NAMES = {"train_full": "full model", "ablate_selfattn": "self-attention command encoder",
              "ablate_cnn_histenc": "CNN history encoder", "ablate_no_fall_recovery": "no fall recovery",
-             "train_mlp_baseline": "plain MLP on the current frame (no history, no window, no fall recovery)"}
+             "train_mlp_baseline": "plain MLP on the current frame"}
 SCORES = {"clean": (), "noise100": ("--cmd-noise", "1.0", "--noisy-pd-anchor"),
           "noise200": ("--cmd-noise", "2.0", "--noisy-pd-anchor")}
 PICKS = ("equal_samples", "equal_hours")
@@ -296,12 +296,18 @@ def read_records(root: Path, recipes, release_to: Path | None) -> dict[str, dict
     return {r: json.loads(path.read_text()) for r, path in paths.items() if path is not None}
 
 
-def release_readme(records: dict[str, dict], table: str) -> str:
-    """``--release-to``'s README: the table, then each run's training command (from its config)."""
+def release_readme(records: dict[str, dict], table: str, recipes=RECIPES) -> str:
+    """``--release-to``'s README: the table, then each run's training command (from its config);
+    rewritten after every release, so it says which recipes are still to come."""
+    todo = [r for r in recipes if r not in records]
     lines = ["# The ablation study's picks", "",
              "Each folder holds one recipe's pick at equal samples (the mean of its best six consecutive validated "
              "checkpoints), released with `recipes/release.py --skip-evaluation`: `policy.pt` loads wherever a recipe "
-             "takes `--checkpoint`. How they compare:", "", table, "## How each was trained", ""]
+             "takes `--checkpoint`, and `study.json` holds the run's validation curve, both picks and their scores "
+             "(`recipes/ablation_study.py`). How they compare:", "", table]
+    if todo:
+        lines += [f"Still to come: {', '.join(f'`{r}`' for r in todo)} (the study trains one recipe at a time).", ""]
+    lines += ["## How each was trained", ""]
     for recipe, record in records.items():
         lines += [f"- `{recipe}`: `{record['command']}`"]
     return "\n".join(lines) + "\n"
@@ -383,7 +389,7 @@ def study_table(rows: dict[str, dict]) -> str:
     out = []
     for pick in PICKS:
         title = {"equal_samples": "At equal samples (each run's whole budget)",
-                 "equal_hours": "At equal training hours (checkpoints within the fewest hours any run took)"}[pick]
+                 "equal_hours": "At equal training hours (checkpoints each run reaches within the hours the cheapest recipe needs for the whole budget)"}[pick]
         out += [f"**{title}**", "",
                 "| recipe | clean | noise 100 % | noise 200 % | crouching (clean) | window | samples | hours (logged) | s / iteration |",
                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -448,6 +454,9 @@ def main(argv=None) -> int:
         if step.argv[0] == "copy":  # one checkpoint within the hours is the pick; a record goes beside its release
             Path(step.argv[2]).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(step.argv[1], step.argv[2])
+            if step.kind == "release":  # the README's table so far
+                records = read_records(root, args.recipes, args.release_to)
+                (args.release_to / "README.md").write_text(release_readme(records, study_table(collect(records)), args.recipes))
             continue
         if step.argv[0] == "record":
             record = make_record(root, step.recipe, args, equal_hours(pace, args.iterations), pace)
@@ -479,7 +488,7 @@ def main(argv=None) -> int:
     print(f"wrote {root / 'table.md'}")
     print(f"wrote {plot_curves(root, records)}")
     if args.release_to is not None:
-        (args.release_to / "README.md").write_text(release_readme(records, table))
+        (args.release_to / "README.md").write_text(release_readme(records, table, args.recipes))
         print(f"wrote {args.release_to / 'README.md'}")
     return 0
 

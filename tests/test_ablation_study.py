@@ -188,7 +188,10 @@ def test_a_scored_run_is_recorded_released_and_outlives_its_run_folder(study, tm
     assert [(s.recipe, s.kind) for s in steps] == [("ablate_selfattn", "train")]
     records = study.read_records(root, args.recipes, released)
     assert list(records) == ["train_full"]  # the table so far (--dry-run prints it)
-    assert "| full model (`train_full`) | 50.0 ± 2.0 % / 60.0 ± 1.5 mm |" in study.study_table(study.collect(records))
+    table = study.study_table(study.collect(records))
+    assert "| full model (`train_full`) | 50.0 ± 2.0 % / 60.0 ± 1.5 mm |" in table
+    readme = study.release_readme(records, table, args.recipes)
+    assert table in readme and "Still to come: `ablate_selfattn`" in readme and "- `train_full`: `python recipes/train_full.py" in readme
 
 
 def test_a_released_pick_carries_the_studys_scores_on_its_card(study, tmp_path):
