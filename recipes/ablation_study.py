@@ -276,9 +276,8 @@ def card_notes(record: dict, score_seeds: int) -> str:
              "| pick | clean | noise 100 % | noise 200 % | crouching (clean) |", "| --- | --- | --- | --- | --- |"]
     for pick, p in picks.items():
         c = p.get("clean")
-        crouch = "-" if not c or c["crouching"] is None else f"{100 * c['crouching']:.1f} % of {c['crouching_segments']}"
         label = {"equal_samples": "this one (equal samples)", "equal_hours": f"equal hours ({record['equal_hours_h']:.2f} h)"}[pick]
-        lines.append(f"| {label}, {p['cost']['window']} | {_cell(c)} | {_cell(p.get('noise100'))} | {_cell(p.get('noise200'))} | {crouch} |")
+        lines.append(f"| {label}, {p['cost']['window']} | {_cell(c)} | {_cell(p.get('noise100'))} | {_cell(p.get('noise200'))} | {_crouch(c)} |")
     for name, b in record.get("baselines", {}).items():
         lines += ["", f"The `{name}` policy on the same walks (validation protocol, 2 seeds): {100 * b['success']:.1f} % "
                   f"success, {b['mpjpe_mm']:.1f} mm."]
@@ -384,6 +383,12 @@ def _cell(s: dict | None) -> str:
     return f"{100 * s['success']:.1f} ± {100 * s['success_std']:.1f} % / {s['mpjpe_mm']:.1f} ± {s['mpjpe_mm_std']:.1f} mm"
 
 
+def _crouch(clean: dict | None) -> str:
+    if not clean or clean["crouching"] is None:
+        return "-"
+    return f"{100 * clean['crouching']:.1f} % of {clean['crouching_segments']}"
+
+
 def study_table(rows: dict[str, dict]) -> str:
     """Markdown, one table per pick: ``rows[recipe] = {pick: {"cost": ..., "clean": score, ...}}``."""
     out = []
@@ -398,12 +403,11 @@ def study_table(rows: dict[str, dict]) -> str:
             if p is None:
                 continue
             c = p.get("clean")
-            crouch = "-" if not c or c["crouching"] is None else f"{100 * c['crouching']:.1f} % of {c['crouching_segments']}"
             cost = p["cost"]
             pace = cost.get("s_per_iteration")
             hours = "-" if pace is None else f"{cost['last_iteration'] * pace / 3600:.2f}"
             out.append(f"| {ROW_NAMES.get(recipe, recipe)} (`{recipe}`) | {_cell(c)} | {_cell(p.get('noise100'))} | "
-                       f"{_cell(p.get('noise200'))} | {crouch} | {cost['window']} | {cost['samples_m']:.1f} M | "
+                       f"{_cell(p.get('noise200'))} | {_crouch(c)} | {cost['window']} | {cost['samples_m']:.1f} M | "
                        f"{hours} ({cost['logged_hours']:.2f}) | {'-' if pace is None else f'{pace:.2f}'} |")
         out.append("")
     out.append("Success and E_MPJPE: mean ± std over the scoring seeds; noise at 100 / 200 % of the paper's Table I "
@@ -447,7 +451,8 @@ def main(argv=None) -> int:
         if args.dry_run or not steps:
             break
         step = steps[0]
-        pace = {r: read_pace(root)[r] for r in args.recipes} if step.kind != "cost" else {}
+        measured = read_pace(root)
+        pace = {r: measured[r] for r in args.recipes} if step.kind != "cost" else {}
         if step.kind == "pick" and step.note.startswith("equal_hours"):
             write_curve_at_pace(root, step.recipe, pace[step.recipe], "curve_equal_hours.csv", equal_hours(pace, args.iterations))
         print(step.line(), flush=True)
