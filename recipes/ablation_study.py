@@ -285,7 +285,7 @@ def card_notes(record: dict, score_seeds: int) -> str:
               f"`recipes/evaluate.py --checkpoint PICK --motions {' '.join(record['validation'])} --seeds {score_seeds} "
               "--first-seed 2` (10-s segments from each clip's first frame, falls count as failures), then the same with "
               "`--cmd-noise 1.0 --noisy-pd-anchor` and `--cmd-noise 2.0 --noisy-pd-anchor` (the paper's Table I noise). "
-              "Crouching: the segments whose reference pelvis goes below 0.6 m. Written by `recipes/ablation_study.py`."]
+              "Crouching: completions out of tries (segments × seeds) on the segments whose reference pelvis goes below 0.6 m. Written by `recipes/ablation_study.py`."]
     return "\n".join(lines) + "\n"
 
 
@@ -364,7 +364,7 @@ def _score(folder: Path) -> dict | None:
     kinds = policy["meta"].get("segment_kinds", {}).get("all", {})
     return {"success": agg["success"], "success_std": agg.get("success_std", 0.0), "mpjpe_mm": agg["mpjpe_mm"],
             "mpjpe_mm_std": agg.get("mpjpe_mm_std", 0.0), "crouching": kinds.get("crouching", {}).get("success"),
-            "crouching_segments": kinds.get("crouching", {}).get("segments")}
+            "crouching_segments": kinds.get("crouching", {}).get("segments"), "seeds": len(policy["meta"].get("seeds", []))}
 
 
 def _pick_cost(path: Path) -> dict:
@@ -384,9 +384,13 @@ def _cell(s: dict | None) -> str:
 
 
 def _crouch(clean: dict | None) -> str:
+    """Completions out of tries (segments × scoring seeds): too few to read as a percentage."""
     if not clean or clean["crouching"] is None:
         return "-"
-    return f"{100 * clean['crouching']:.1f} % of {clean['crouching_segments']}"
+    if not clean.get("seeds"):  # a record written before the seeds were kept
+        return f"{100 * clean['crouching']:.1f} % of {clean['crouching_segments']}"
+    tries = clean["crouching_segments"] * clean["seeds"]
+    return f"{round(clean['crouching'] * tries)} of {tries}"
 
 
 def study_table(rows: dict[str, dict]) -> str:
@@ -411,7 +415,8 @@ def study_table(rows: dict[str, dict]) -> str:
                        f"{hours} ({cost['logged_hours']:.2f}) | {'-' if pace is None else f'{pace:.2f}'} |")
         out.append("")
     out.append("Success and E_MPJPE: mean ± std over the scoring seeds; noise at 100 / 200 % of the paper's Table I "
-               "with the noisy PD anchor; crouching: the segments whose reference pelvis goes below 0.6 m. Hours: the "
+               "with the noisy PD anchor; crouching: completions out of tries (segments × scoring seeds) on the segments whose "
+               "reference pelvis goes below 0.6 m. Hours: the "
                "window's last iteration at the recipe's seconds per iteration, every recipe timed in one process "
                "(`benchmarks/recipe_cost.py`, `cost.json`); in brackets the run's logged hours, which include whatever "
                "else the machine did meanwhile.")

@@ -158,10 +158,11 @@ def scored_run(study, root, recipe, success=0.5):
             write_metrics(root / recipe / "score" / f"{pick}_{score}", success, 60.0, 0.5)
 
 
-def write_metrics(folder, success, mpjpe, crouching):
+def write_metrics(folder, success, mpjpe, crouching, seeds=(2, 3, 4, 5)):
     folder.mkdir(parents=True)
     doc = {"policies": {"p": {"aggregate": {"success": success, "success_std": 0.02, "mpjpe_mm": mpjpe, "mpjpe_mm_std": 1.5},
-                              "meta": {"segment_kinds": {"all": {"crouching": {"segments": 7, "success": crouching}}}}}}}
+                              "meta": {"seeds": list(seeds),
+                                       "segment_kinds": {"all": {"crouching": {"segments": 7, "success": crouching}}}}}}}
     (folder / "metrics.json").write_text(json.dumps(doc))
 
 
@@ -234,8 +235,16 @@ def test_the_table_reads_the_scores(study, tmp_path):
     cost = {"window": "1000-1500", "last_iteration": 1500, "samples_m": 9.2, "logged_hours": 2.0, "s_per_iteration": 3.6}
     rows = {"train_full": {"equal_samples": {"cost": cost, "clean": clean, "noise100": n100, "noise200": None}}}
     text = study.study_table(rows)
-    assert "| full model (`train_full`) | 70.0 ± 2.0 % / 55.0 ± 1.5 mm | 60.0 ± 2.0 % / 58.0 ± 1.5 mm | - | 28.6 % of 7 |" in text
+    # crouching: 2/7 of the segments on average over 4 seeds = 8 completions in 28 tries
+    assert "| full model (`train_full`) | 70.0 ± 2.0 % / 55.0 ± 1.5 mm | 60.0 ± 2.0 % / 58.0 ± 1.5 mm | - | 8 of 28 |" in text
     assert "1000-1500 | 9.2 M | 1.50 (2.00) | 3.60 |" in text  # hours at the measured pace, the logged ones in brackets
+
+
+def test_a_record_without_its_seed_count_keeps_the_crouching_share(study):
+    legacy = {"success": 0.5, "success_std": 0.0, "mpjpe_mm": 60.0, "mpjpe_mm_std": 0.0, "crouching": 3 / 28, "crouching_segments": 7}
+    assert study._crouch(legacy) == "10.7 % of 7"
+    assert study._crouch({**legacy, "seeds": 4}) == "3 of 28"
+    assert study._crouch({**legacy, "crouching": None}) == "-"
 
 
 def test_pick_cost_comes_from_the_averaged_checkpoint(study, tmp_path):
