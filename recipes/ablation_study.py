@@ -64,6 +64,8 @@ ROW_NAMES = {"train_full": "full model", "ablate_selfattn": "self-attention comm
 SCORES = {"clean": (), "noise100": ("--cmd-noise", "1.0", "--noisy-pd-anchor"),
           "noise200": ("--cmd-noise", "2.0", "--noisy-pd-anchor")}
 PICKS = ("equal_samples", "equal_hours")
+# how the card and the table explain their crouching cell (``_crouch``)
+CROUCHING = "completions out of tries (segments × scoring seeds) on the segments whose reference pelvis goes below 0.6 m"
 
 
 @dataclass(frozen=True)
@@ -285,7 +287,7 @@ def card_notes(record: dict, score_seeds: int) -> str:
               f"`recipes/evaluate.py --checkpoint PICK --motions {' '.join(record['validation'])} --seeds {score_seeds} "
               "--first-seed 2` (10-s segments from each clip's first frame, falls count as failures), then the same with "
               "`--cmd-noise 1.0 --noisy-pd-anchor` and `--cmd-noise 2.0 --noisy-pd-anchor` (the paper's Table I noise). "
-              "Crouching: completions out of tries (segments × seeds) on the segments whose reference pelvis goes below 0.6 m. Written by `recipes/ablation_study.py`."]
+              f"Crouching: {CROUCHING}. Written by `recipes/ablation_study.py`."]
     return "\n".join(lines) + "\n"
 
 
@@ -415,8 +417,7 @@ def study_table(rows: dict[str, dict]) -> str:
                        f"{hours} ({cost['logged_hours']:.2f}) | {'-' if pace is None else f'{pace:.2f}'} |")
         out.append("")
     out.append("Success and E_MPJPE: mean ± std over the scoring seeds; noise at 100 / 200 % of the paper's Table I "
-               "with the noisy PD anchor; crouching: completions out of tries (segments × scoring seeds) on the segments whose "
-               "reference pelvis goes below 0.6 m. Hours: the "
+               f"with the noisy PD anchor; crouching: {CROUCHING}. Hours: the "
                "window's last iteration at the recipe's seconds per iteration, every recipe timed in one process "
                "(`benchmarks/recipe_cost.py`, `cost.json`); in brackets the run's logged hours, which include whatever "
                "else the machine did meanwhile.")
