@@ -19,10 +19,15 @@ the robot is down (``topple_held``). ``--topple-push auto`` (default) calibrates
 ``topple.LADDER`` that topples the first policy given in 80 % of its episodes (2 segments per
 clip, the first seed), then the same speed for every policy.
 
+``get_up`` (in the default families) starts every segment from one of the fall-recovery
+curriculum's fallen states, with no assist force, and counts the starts a policy gets up from
+within the 3-s recovery window (``rgmt.evaluation.get_up``): what ``ablate_no_fall_recovery``
+leaves out of training. It needs rgmt's env, so peers skip it.
+
 Writes ``DIR/robustness.json``: ``{"meta": {...}, "policies": {NAME: {"nominal": AGG, "families":
-{FAMILY: {LEVEL: AGG}}, "topple": {...}}}}`` with ``AGG`` the evaluator's aggregate (success,
-survival, mpjpe_mm, ...); ``DIR/table.txt`` (success and E_MPJPE per policy, family and level,
-and the topple outcomes) and ``DIR/robustness.png`` (success against level, a panel per family,
+{FAMILY: {LEVEL: AGG}}, "topple": {...}, "get_up": {...}}}}`` with ``AGG`` the evaluator's
+aggregate (success, survival, mpjpe_mm, ...); ``DIR/table.txt`` (success and E_MPJPE per policy,
+family and level, the topple and get-up outcomes) and ``DIR/robustness.png`` (success against level, a panel per family,
 a line per policy).
 
 Another model of the G1 is run through ``recipes/sim2sim.py --robot-model`` (rgmt's policies on
@@ -42,17 +47,18 @@ from dataclasses import replace
 from rgmt.envs.tracking_env import make_library
 from rgmt.errors import FlagValueError, require_file, run_main
 from rgmt.evaluation import EvaluationConfig, evaluate
+from rgmt.evaluation.get_up import GetUpConfig, get_up_policy
 from rgmt.evaluation.peers import add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.perturbations import COMBINED, DEPLOY, FAMILIES, family_levels, perturbation
 from rgmt.evaluation.policies import resolve_policies
 from rgmt.evaluation.topple import LADDER, ToppleConfig, calibrate, topple_peer, topple_policy
 from rgmt.paths import new_run_dir
 
-TOPPLE, MODEL = "topple", "model"
+TOPPLE, MODEL, GET_UP = "topple", "model", "get_up"
 
 
 def parse_families(text: str | None) -> list[str]:
-    known = list(FAMILIES) + [COMBINED, MODEL, TOPPLE]
+    known = list(FAMILIES) + [COMBINED, MODEL, TOPPLE, GET_UP]
     names = known if not text else [f.strip() for f in text.split(",") if f.strip()]
     unknown = [f for f in names if f not in known]
     if unknown:
@@ -81,10 +87,11 @@ def parse_push(text: str) -> float | None:
 
 class Tracker:
     """One policy under test, rgmt's or a peer's: its nominal/perturbed aggregate, its topple test,
-    and its aggregate on the other model (None: it has no way onto one)."""
+    its aggregate on the other model and its fallen-start test (None: it has no way to them)."""
 
-    def __init__(self, name: str, evaluate_fn, topple_fn, other_model_fn=None):
+    def __init__(self, name: str, evaluate_fn, topple_fn, other_model_fn=None, get_up_fn=None):
         self.name, self.evaluate, self.topple, self.other_model = name, evaluate_fn, topple_fn, other_model_fn
+        self.get_up = get_up_fn
 
 
 def _onnx_of(path: str) -> str | None:
@@ -106,7 +113,8 @@ def trackers(policies, sources, peers, library, device, robot_model: str | None,
             pol.name,
             lambda cfg, pol=pol: evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device).aggregate,
             lambda tc, pol=pol: topple_policy(pol.policy, library, pol.env_config, pol.transforms_config, tc, device=device),
-            other))
+            other,
+            lambda gc, pol=pol: get_up_policy(pol.policy, library, pol.env_config, pol.transforms_config, gc, device=device)))
     for put in peers:
         cfg = getattr(put.peer, "config", None)
         other = None
@@ -134,6 +142,10 @@ def table(doc: dict) -> str:
                 lines.append(f"  {key:<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % of {t['pushed']}, "
                              f"got up {100 * t['recovered']:.0f} % of those (in {t['time_to_recover_s']:.2f} s), "
                              f"resumed E_MPJPE {t['resumed_mpjpe_mm']:.1f} mm; fell before the push {100 * t['fell_before_push']:.0f} %")
+        g = r.get(GET_UP)
+        if g:
+            lines.append(f"  {GET_UP:<16} fallen starts got up {100 * g['got_up']:.0f} % of {g['episodes']} within {g['window_s']:g} s "
+                         f"(median {g['median_time_to_get_up_s']:.2f} s)")
         lines.append("")
     return "\n".join(lines)
 
@@ -148,7 +160,7 @@ def plot(doc: dict, path: Path) -> Path | None:
 
     policies = doc["policies"]
     families = list(dict.fromkeys(f for r in policies.values() for f in r["families"]))
-    toppled = {n: r["topple"] for n, r in policies.items() if r.get("topple")}
+    toppled = {n: r for n, r in policies.items() if r.get("topple") or r.get(GET_UP)}
     panels = len(families) + bool(toppled)
     if not panels:
         return None
@@ -174,13 +186,16 @@ def plot(doc: dict, path: Path) -> Path | None:
     if toppled:
         ax = axes.flat[len(families)]
         share = lambda v: 100 * v if v == v else 0.0  # noqa: E731  (NaN: no falls, nothing got up)
-        for k, (name, t) in enumerate(toppled.items()):
-            held = policies[name].get("topple_held") or {}
-            vals = [share(t["fell"]), share(t["recovered"]), share(held.get("recovered", float("nan")))]
-            ax.bar([k * 4, k * 4 + 1, k * 4 + 2], vals, color=colors[name], label=name)
-        ax.set_xticks([k * 4 + d for k in range(len(toppled)) for d in (0, 1, 2)], ["fell", "got up", "held ref"] * len(toppled),
-                      fontsize=6)
-        ax.set_title(f"topple ({next(iter(toppled.values()))['push_speed_mps']:g} m/s kick): share of pushed / of falls", fontsize=8)
+        nan = float("nan")
+        for k, (name, r) in enumerate(toppled.items()):
+            t, held, up = r.get("topple") or {}, r.get("topple_held") or {}, r.get(GET_UP) or {}
+            vals = [share(t.get("fell", nan)), share(t.get("recovered", nan)), share(held.get("recovered", nan)), share(up.get("got_up", nan))]
+            ax.bar([k * 5 + d for d in range(4)], vals, color=colors[name], label=name)
+        ax.set_xticks([k * 5 + d for k in range(len(toppled)) for d in range(4)],
+                      ["fell", "got up", "held ref", "fallen start"] * len(toppled), fontsize=6, rotation=90)
+        speed = next((r["topple"]["push_speed_mps"] for r in toppled.values() if r.get("topple")), None)
+        ax.set_title((f"topple ({speed:g} m/s kick): share of pushed / of falls; " if speed else "")
+                     + "fallen starts: share up", fontsize=8)
         ax.set_ylim(0, 105)
     for ax in list(axes.flat)[panels:]:
         ax.axis("off")
@@ -205,7 +220,7 @@ def merge(docs: list[dict]) -> dict:
             entry = out["policies"].setdefault(name, {"nominal": r["nominal"], "families": {}})
             for family, levels in r["families"].items():
                 entry["families"].setdefault(family, {}).update(levels)
-            for key in ("topple", "topple_episodes", "topple_held", "topple_held_episodes"):
+            for key in ("topple", "topple_episodes", "topple_held", "topple_held_episodes", GET_UP, GET_UP + "_episodes"):
                 if key in r and key not in entry:
                     entry[key] = r[key]
     return out
@@ -228,7 +243,7 @@ def main(argv=None) -> int:
     p.add_argument("--zero-policy", action="store_true", help="also the zero-residual policy (a = 0)")
     p.add_argument("--motions", nargs="+", default=None, metavar="PATH", help="motions (default: the bundled clips)")
     p.add_argument("--perturb", default=None, metavar="FAMILY[,FAMILY]",
-                   help=f"families (default all: {','.join(FAMILIES)},{COMBINED},{MODEL},{TOPPLE})")
+                   help=f"families (default all: {','.join(FAMILIES)},{COMBINED},{MODEL},{TOPPLE},{GET_UP})")
     p.add_argument("--level", choices=(DEPLOY, "all"), default=DEPLOY, help="the deploy level only, or every level")
     p.add_argument("--quick", action="store_true", help="deploy levels, one seed")
     p.add_argument("--seeds", type=int, default=2)
@@ -283,7 +298,7 @@ def main(argv=None) -> int:
     # the same nominal as one trained without (the evaluator's default would be its training level)
     base = EvaluationConfig(segment_s=args.segment_s, seeds=seeds, max_envs=args.max_envs, max_segments_per_clip=args.max_segments_per_clip,
                             command_noise_level=0.0)
-    physical = [f for f in families if f not in (TOPPLE, MODEL)]
+    physical = [f for f in families if f not in (TOPPLE, MODEL, GET_UP)]
     doc = {"meta": {"motions": args.motions or ["bundled"], "seeds": list(seeds), "segment_s": args.segment_s,
                     "commands": "clean (no command noise) but in the command_noise and combined families",
                     "level": args.level, "families": {f: {lv: perturbation(f, lv).describe for lv in levels_of(f, "all")}
@@ -331,6 +346,15 @@ def main(argv=None) -> int:
                 entry[key] = {k: v for k, v in result.items() if k != "episodes_detail"}
                 entry[key + "_episodes"] = result["episodes_detail"]
                 print(f"  {key}: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
+        if GET_UP in families:
+            if unit.get_up is None:
+                print(f"  get_up: {unit.name} runs in its own simulation, which has no fallen starts", flush=True)
+            else:
+                result = unit.get_up(GetUpConfig(segment_s=args.segment_s, seeds=seeds, max_segments_per_clip=args.max_segments_per_clip,
+                                                 max_envs=args.max_envs))
+                entry[GET_UP] = {k: v for k, v in result.items() if k != "episodes_detail"}
+                entry[GET_UP + "_episodes"] = result["episodes_detail"]
+                print(f"  get_up: {100 * result['got_up']:.0f} % of {result['episodes']} fallen starts", flush=True)
         doc["policies"][unit.name] = entry
     doc["meta"]["wall_s"] = round(time.perf_counter() - t0, 1)
     write(doc, Path(args.out))

@@ -69,6 +69,20 @@ def test_topple_in_the_json_and_the_table(robustness, tmp_path):
     assert "topple" in (out / "table.txt").read_text()
 
 
+def test_get_up_in_the_json_the_table_and_a_merge(robustness, tmp_path):
+    lib = MotionLibrary.from_clips([stand_clip(2.0)]).save(tmp_path / "stand.pt")
+    out = tmp_path / "robust"
+    assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "get_up", "--seeds", "2", "--segment-s", "1",
+                            "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    (entry,) = doc["policies"].values()
+    assert entry["get_up"]["episodes"] == len(entry["get_up_episodes"]) == 4 and entry["families"] == {}  # 2 starts x 2 seeds
+    assert 0.0 <= entry["get_up"]["got_up"] <= 1.0 and entry["get_up"]["window_s"] == 3.0
+    assert "fallen starts got up" in (out / "table.txt").read_text() and (out / "robustness.png").is_file()
+    merged = robustness.merge([{"meta": {"families": {}}, "policies": {"x": {"nominal": {}, "families": {}}}}, doc])
+    assert "get_up" not in merged["policies"]["x"] and merged["policies"][next(iter(doc["policies"]))]["get_up"] == entry["get_up"]
+
+
 def test_a_bad_topple_push_is_named(robustness, tmp_path):
     with pytest.raises(FlagValueError, match="--topple-push"):
         robustness.main(["--zero-policy", "--perturb", "topple", "--topple-push", "-1", "--out", str(tmp_path)])
