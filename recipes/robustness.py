@@ -128,7 +128,7 @@ def trackers(policies, sources, peers, library, device, robot_model: str | None,
 
 
 def table(doc: dict) -> str:
-    """Success / E_MPJPE per policy, family and level, and the topple outcomes (text)."""
+    """Success / E_MPJPE per policy, family and level, the topple and get-up outcomes (text)."""
     lines = []
     for name, r in doc["policies"].items():
         n = r["nominal"]
@@ -152,7 +152,7 @@ def table(doc: dict) -> str:
 
 def plot(doc: dict, path: Path) -> Path | None:
     """Success against level, a panel per family and a line per policy; a last panel with the
-    topple outcomes (None when there is nothing to draw)."""
+    topple and get-up outcomes (None when there is nothing to draw)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,8 +160,8 @@ def plot(doc: dict, path: Path) -> Path | None:
 
     policies = doc["policies"]
     families = list(dict.fromkeys(f for r in policies.values() for f in r["families"]))
-    toppled = {n: r for n, r in policies.items() if r.get("topple") or r.get(GET_UP)}
-    panels = len(families) + bool(toppled)
+    outcomes = {n: r for n, r in policies.items() if r.get("topple") or r.get(GET_UP)}
+    panels = len(families) + bool(outcomes)
     if not panels:
         return None
     cols = min(4, panels)
@@ -183,17 +183,17 @@ def plot(doc: dict, path: Path) -> Path | None:
         ax.set_title(family, fontsize=9)
         ax.set_ylim(-5, 105)
         ax.set_ylabel("success (%)", fontsize=8)
-    if toppled:
+    if outcomes:
         ax = axes.flat[len(families)]
         share = lambda v: 100 * v if v == v else 0.0  # noqa: E731  (NaN: no falls, nothing got up)
         nan = float("nan")
-        for k, (name, r) in enumerate(toppled.items()):
+        for k, (name, r) in enumerate(outcomes.items()):
             t, held, up = r.get("topple") or {}, r.get("topple_held") or {}, r.get(GET_UP) or {}
             vals = [share(t.get("fell", nan)), share(t.get("recovered", nan)), share(held.get("recovered", nan)), share(up.get("got_up", nan))]
             ax.bar([k * 5 + d for d in range(4)], vals, color=colors[name], label=name)
-        ax.set_xticks([k * 5 + d for k in range(len(toppled)) for d in range(4)],
-                      ["fell", "got up", "held ref", "fallen start"] * len(toppled), fontsize=6, rotation=90)
-        speed = next((r["topple"]["push_speed_mps"] for r in toppled.values() if r.get("topple")), None)
+        ax.set_xticks([k * 5 + d for k in range(len(outcomes)) for d in range(4)],
+                      ["fell", "got up", "held ref", "fallen start"] * len(outcomes), fontsize=6, rotation=90)
+        speed = next((r["topple"]["push_speed_mps"] for r in outcomes.values() if r.get("topple")), None)
         ax.set_title((f"topple ({speed:g} m/s kick): share of pushed / of falls; " if speed else "")
                      + "fallen starts: share up", fontsize=8)
         ax.set_ylim(0, 105)
@@ -224,6 +224,12 @@ def merge(docs: list[dict]) -> dict:
                 if key in r and key not in entry:
                     entry[key] = r[key]
     return out
+
+
+def _store(entry: dict, key: str, result: dict) -> None:
+    """A test's summary under ``key`` and its per-episode rows under ``key_episodes``."""
+    entry[key] = {k: v for k, v in result.items() if k != "episodes_detail"}
+    entry[key + "_episodes"] = result["episodes_detail"]
 
 
 def write(doc: dict, out: Path) -> None:
@@ -343,8 +349,7 @@ def main(argv=None) -> int:
         if topple_cfg is not None:
             for key, cfg in (("topple", topple_cfg), ("topple_held", replace(topple_cfg, hold_reference=True))):
                 result = unit.topple(cfg)
-                entry[key] = {k: v for k, v in result.items() if k != "episodes_detail"}
-                entry[key + "_episodes"] = result["episodes_detail"]
+                _store(entry, key, result)
                 print(f"  {key}: fell {100 * result['fell']:.0f} %, got up {100 * result['recovered']:.0f} % of those", flush=True)
         if GET_UP in families:
             if unit.get_up is None:
@@ -352,8 +357,7 @@ def main(argv=None) -> int:
             else:
                 result = unit.get_up(GetUpConfig(segment_s=args.segment_s, seeds=seeds, max_segments_per_clip=args.max_segments_per_clip,
                                                  max_envs=args.max_envs))
-                entry[GET_UP] = {k: v for k, v in result.items() if k != "episodes_detail"}
-                entry[GET_UP + "_episodes"] = result["episodes_detail"]
+                _store(entry, GET_UP, result)
                 print(f"  get_up: {100 * result['got_up']:.0f} % of {result['episodes']} fallen starts", flush=True)
         doc["policies"][unit.name] = entry
     doc["meta"]["wall_s"] = round(time.perf_counter() - t0, 1)

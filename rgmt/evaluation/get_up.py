@@ -63,19 +63,17 @@ def _roll(policy, library: MotionLibrary, segs: list[Segment], env_cfg, tcfg, de
     base.set_assist_scale(0.0)
     base.set_recovery_scale(1.0)
     dev = base.device
-    up_at = torch.full((n,), -1, dtype=torch.long, device=dev)
-    failed = torch.zeros(n, dtype=torch.bool, device=dev)
+    up_at = torch.full((n,), -1, dtype=torch.long, device=dev)  # control steps to get up; -1: not (yet)
     try:
         td = env.reset(reset_clip=torch.tensor([s.clip for s in segs], device=dev),
                        reset_frame=torch.tensor([s.start for s in segs], device=dev))
+        # the env fails a start that is not up at the window's last step, so the window is the horizon
         with set_interaction_type(InteractionType.DETERMINISTIC):
             for t in range(base.recovery_window_steps):
                 td = env.step(policy(td))
-                open_ = (up_at < 0) & ~failed
-                up = td["next", "info", "recovery_success"].reshape(-1) & open_
+                up = td["next", "info", "recovery_success"].reshape(-1) & (up_at < 0)
                 up_at = torch.where(up, torch.full_like(up_at, t + 1), up_at)
-                failed |= td["next", "info", "recovery_failure"].reshape(-1) & open_
-                if not bool(((up_at < 0) & ~failed).any()):
+                if bool((up_at >= 0).all()):
                     break
                 td = step_mdp(td)
     finally:
