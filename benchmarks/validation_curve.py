@@ -14,6 +14,9 @@ command extends the curve as the run goes on. The zero-residual policy and any `
 evaluated once on the same segments (``OUT/baselines.json``) and drawn as horizontal lines.
 Each row also has the success on the upright and on the crouching segments apart
 (:func:`rgmt.evaluation.falls.segment_kinds`): the pelvis staying above 0.6 m or not.
+``--get-up`` measures the fallen-start test instead (:mod:`rgmt.evaluation.get_up`: each segment
+start and seed one of the curriculum's fallen states, no assist, "up" by training's own
+terminations within the 3-s window): its rows hold ``got_up`` and the mean time to get up.
 ``--perturb FAMILY[:LEVEL]`` measures the curve under a named perturbation
 (``rgmt.evaluation.perturbations``; ``combined``: every family at its deploy level at once), the
 robust release's second curve. The reference commands are clean (no command noise) unless the
@@ -38,7 +41,10 @@ CLEAN = "clean"
 
 FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg",
           "upright_success", "crouching_success")
-OPTIONAL = ("upright_success", "crouching_success")  # empty in rows written before they were measured
+GET_UP_FIELDS = ("iteration", "samples", "train_hours", "got_up", "time_to_get_up_s")
+OPTIONAL = ("upright_success", "crouching_success", "time_to_get_up_s")  # empty where not measured (or none got up)
+TRACKING_METRICS = (("success", "success (%)", 100.0), ("survival", "survival (%)", 100.0), ("mpjpe_mm", "E_MPJPE (mm)", 1.0))
+GET_UP_METRICS = (("got_up", "got up from fallen starts (%)", 100.0), ("time_to_get_up_s", "time to get up (s)", 1.0))
 _ITER = re.compile(r"^iter_(\d+)\.pt$")
 
 
@@ -60,13 +66,36 @@ def read_curve(path: Path) -> list[dict]:
                  for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def write_curve(path: Path, rows: list[dict]) -> None:
+def write_curve(path: Path, rows: list[dict], fields: tuple[str, ...] = FIELDS) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in sorted(rows, key=lambda r: r["iteration"]):
-            w.writerow({k: ("" if k in OPTIONAL and (k not in r or math.isnan(r[k])) else r[k]) for k in FIELDS})
+            w.writerow({k: ("" if k in OPTIONAL and (k not in r or math.isnan(r[k])) else r[k]) for k in fields})
+
+
+def parse_baselines(items: list[str]) -> list[tuple[str, str]]:
+    """``--baseline NAME=CHECKPOINT`` pairs, the file checked to exist before anything runs."""
+    out = []
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise SystemExit(f"--baseline {item}: give NAME=CHECKPOINT")
+        if not Path(path).is_file():
+            raise SystemExit(f"--baseline {item}: {path} does not exist")
+        out.append((name, path))
+    return out
+
+
+def get_up_row(pol, library, segment_s: float, seeds: int) -> dict:
+    """The fallen-start test of one loaded policy on every segment start of ``library``."""
+    from rgmt.evaluation.get_up import GetUpConfig, get_up_policy
+
+    cfg = GetUpConfig(segment_s=segment_s, seeds=tuple(range(max(1, seeds))),
+                      window_s=pol.config.env.fall_recovery.window_s)
+    summary = get_up_policy(pol.actor, library, pol.config.env, pol.config.transforms, cfg)
+    return {"got_up": float(summary["got_up"]), "time_to_get_up_s": float(summary["time_to_get_up_s"])}
 
 
 def _row(aggregate: dict) -> dict:
@@ -140,14 +169,14 @@ def evaluate_baselines(library, cfg, env_config, transforms_config, peers: list[
     return out
 
 
-def plot(curves: dict[str, list[dict]], baselines: dict[str, dict], out: Path, title: str = "") -> Path:
+def plot(curves: dict[str, list[dict]], baselines: dict[str, dict], out: Path, title: str = "",
+         metrics: tuple = TRACKING_METRICS) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    metrics = (("success", "success (%)", 100.0), ("survival", "survival (%)", 100.0), ("mpjpe_mm", "E_MPJPE (mm)", 1.0))
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), squeeze=False)
+    fig, axes = plt.subplots(2, len(metrics), figsize=(4.7 * len(metrics), 7.5), squeeze=False)
     for r, (xkey, xlabel, xscale) in enumerate((("samples", "samples (millions)", 1e-6), ("train_hours", "training hours", 1.0))):
         for c, (key, label, scale) in enumerate(metrics):
             ax = axes[r, c]
@@ -155,11 +184,12 @@ def plot(curves: dict[str, list[dict]], baselines: dict[str, dict], out: Path, t
                 rows = sorted(rows, key=lambda row: row["iteration"])
                 ax.plot([row[xkey] * xscale for row in rows], [row[key] * scale for row in rows], marker="o", ms=3, label=name)
             for i, (name, b) in enumerate(baselines.items()):
-                ax.axhline(b[key] * scale, ls="--", lw=1, color=f"C{i + len(curves)}", label=name)
+                if key in b and not math.isnan(b[key]):
+                    ax.axhline(b[key] * scale, ls="--", lw=1, color=f"C{i + len(curves)}", label=name)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-            if key != "mpjpe_mm":
+            if label.endswith("(%)"):
                 ax.set_ylim(-2, 102)
     axes[0, 0].legend(fontsize=8)
     if title:
@@ -179,6 +209,9 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=2, help="rollouts per segment (noise seeds 0..n-1)")
     p.add_argument("--segment-s", type=float, default=10.0)
     p.add_argument("--peer", action="append", default=[], help="released tracker drawn as a baseline (e.g. twist2)")
+    p.add_argument("--baseline", action="append", default=[], metavar="NAME=CHECKPOINT",
+                   help="a checkpoint or release drawn as a baseline (evaluated once, e.g. the policy a fine-tune started from)")
+    p.add_argument("--get-up", action="store_true", help="the fallen-start test at every segment start instead of tracking")
     p.add_argument("--perturb", default=None, metavar="FAMILY[:LEVEL]", help="measure under this perturbation (combined: all at deploy)")
     p.add_argument("--out", required=True, help="output folder (or PNG path with --plot)")
     p.add_argument("--plot", nargs="+", metavar="CSV", help="only plot these curve.csv files (with baselines.json beside the first)")
@@ -193,7 +226,8 @@ def main(argv=None) -> int:
         curves = {n: read_curve(Path(c)) for n, c in zip(names, args.plot)}
         bpath = Path(args.plot[0]).with_name("baselines.json")
         baselines = json.loads(bpath.read_text()) if bpath.is_file() else {}
-        print(plot(curves, baselines, Path(args.out), args.title))
+        get_up = any("got_up" in r for rows in curves.values() for r in rows)
+        print(plot(curves, baselines, Path(args.out), args.title, GET_UP_METRICS if get_up else TRACKING_METRICS))
         return 0
     if not args.run or not args.motions:
         p.error("--run and --motions are needed (or --plot)")
@@ -202,6 +236,7 @@ def main(argv=None) -> int:
     from rgmt.evaluation import EvaluationConfig, evaluate, load_checkpoint_policy
     from rgmt.training.checkpoint import load_checkpoint, training_cost
 
+    parse_baselines(args.baseline)
     run, out = Path(args.run), Path(args.out)
     todo = checkpoints(run, args.every)
     if not todo:
@@ -213,8 +248,12 @@ def main(argv=None) -> int:
     rows = read_curve(curve_path)
     out.mkdir(parents=True, exist_ok=True)
     trained = load_checkpoint(todo[0][1])["config"]["transforms"]["command_noise"]["level"]
-    check_protocol(out / "protocol.json", protocol(library, args.motions, args.segment_s, len(cfg.seeds), args.perturb), bool(rows),
-                   float(trained))
+    measured = protocol(library, args.motions, args.segment_s, len(cfg.seeds), args.perturb)
+    if args.get_up:
+        if args.perturb or args.peer:
+            p.error("--get-up runs the fallen-start test alone (no --perturb, no --peer)")
+        measured["test"] = "get_up"
+    check_protocol(out / "protocol.json", measured, bool(rows), float(trained))
     done = {r["iteration"] for r in rows}
     print(f"{library}; {len(todo)} checkpoints at multiples of {args.every}, {len(done)} already in {curve_path}")
     for it, path in todo:
@@ -223,6 +262,14 @@ def main(argv=None) -> int:
         ckpt = load_checkpoint(path)
         samples, hours = training_cost(ckpt)
         pol = load_checkpoint_policy(path, library=library)
+        if args.get_up:
+            rows.append({"iteration": it, "samples": samples, "train_hours": hours,
+                         **get_up_row(pol, library, args.segment_s, args.seeds)})
+            write_curve(curve_path, rows, GET_UP_FIELDS)
+            r = rows[-1]
+            print(f"iter {it:6d}  {samples / 1e6:6.1f} M samples  {hours:5.2f} h  got up {100 * r['got_up']:5.1f} % "
+                  f"(mean {r['time_to_get_up_s']:.2f} s)", flush=True)
+            continue
         result = evaluate(pol.actor, library, pol.config.env, pol.config.transforms, cfg)
         agg, kinds = result.aggregate, _by_kind(result, library)
         rows.append({"iteration": it, "samples": samples, "train_hours": hours, **_row(agg), **kinds})
@@ -232,6 +279,27 @@ def main(argv=None) -> int:
               f"(upright {100 * kinds['upright_success']:5.1f} %, crouching {100 * kinds['crouching_success']:5.1f} %)", flush=True)
     bpath = out / "baselines.json"
     baselines = json.loads(bpath.read_text()) if bpath.is_file() else {}
+    for name, path in parse_baselines(args.baseline):
+        if name not in baselines:
+            pol = load_checkpoint_policy(path, library=library)
+            if args.get_up:
+                baselines[name] = get_up_row(pol, library, args.segment_s, args.seeds)
+            else:
+                baselines[name] = _row(evaluate(pol.actor, library, pol.config.env, pol.config.transforms, cfg).aggregate)
+            bpath.write_text(json.dumps(baselines, indent=2))
+    if args.get_up:
+        if "zero-residual" not in baselines:  # the floor: drops that land close enough to upright
+            from rgmt.evaluation import ZeroResidualPolicy
+
+            pol = load_checkpoint_policy(todo[-1][1], library=library)
+            pol.actor = ZeroResidualPolicy()
+            baselines["zero-residual"] = get_up_row(pol, library, args.segment_s, args.seeds)
+            bpath.write_text(json.dumps(baselines, indent=2))
+        for name, b in baselines.items():
+            print(f"{name:>14}: got up {100 * b['got_up']:5.1f} %")
+        print(plot({run.name: rows}, baselines, out / "curve.png", args.title or f"{run.name}: get-up on {' '.join(args.motions)}",
+                   GET_UP_METRICS))
+        return 0
     missing = [n for n in ["zero-residual", *args.peer] if n not in baselines]
     if missing:
         pol = load_checkpoint_policy(todo[-1][1], library=library)

@@ -101,6 +101,23 @@ def test_latency_delays_both_ways_in_policy_periods(peer):
     assert np.allclose(seen[0], qpos[:, 7]) and np.allclose(seen[2], 1.0) and np.allclose(seen[3], 2.0)
 
 
+def test_physics_step_latency_splits_a_policy_period_and_joins_whole_ones_to_the_action_delay(peer):
+    # _HoldReference: 5 ms physics steps, 4 to a 20 ms policy period
+    five = _conditions(peer, "latency", "5ms", n=2)
+    assert five.physics_late.tolist() == [1, 1] and five.action_delay.tolist() == [0, 0] and five.observation_delay == 0
+    whole = _conditions(peer, "latency", DEPLOY, n=2)  # 20 ms: one whole period, nothing split
+    assert whole.physics_late.tolist() == [0, 0] and whole.action_delay.tolist() == [1, 1]
+    # the late step runs the control that reached the motors before, then the new one
+    calls = []
+    five.peer.physics = lambda data, ctrl, nstep=None: calls.append((ctrl.copy(), nstep))
+    start = five.applied[0].copy()
+    five.physics(0, None, np.ones(g1.NUM_JOINTS))
+    five.physics(0, None, 2 * np.ones(g1.NUM_JOINTS))
+    assert [n for _, n in calls] == [1, 3, 1, 3]
+    assert np.allclose(calls[0][0], start) and np.allclose(calls[1][0], 1.0)
+    assert np.allclose(calls[2][0], 1.0) and np.allclose(calls[3][0], 2.0)
+
+
 def test_sensor_offsets_are_per_episode_and_bounded(peer):
     c = _conditions(peer, "sensor", "2", n=8)
     qpos, qvel = _start(8)
@@ -141,7 +158,7 @@ def test_every_family_runs_on_a_peer_and_gives_the_model_back(peer, family):
         assert np.array_equal(getattr(m, f), v), f
 
 
-@pytest.mark.parametrize("family,level", [("friction", "0.3"), ("latency", "1")])
+@pytest.mark.parametrize("family,level", [("friction", "0.3"), ("latency", "1"), ("latency", "5ms"), ("latency", DEPLOY)])
 def test_a_peer_on_rgmts_model_meets_the_perturbation_as_rgmts_env_does(family, level):
     """The zero-residual policy, once in rgmt's env and once as a peer on the same model: under a
     deterministic level the two simulations still fall on the same frames, within a few percent."""
@@ -155,7 +172,9 @@ def test_a_peer_on_rgmts_model_meets_the_perturbation_as_rgmts_env_does(family, 
     for a, b, c in zip(peer.per_clip, env.per_clip, nominal.per_clip):
         assert a["survival"] == pytest.approx(b["survival"], abs=0.03)
         assert a["mpjpe_mm"] == pytest.approx(b["mpjpe_mm"], rel=0.05)
-    assert any(b["mpjpe_mm"] != pytest.approx(c["mpjpe_mm"], rel=1e-3) for b, c in zip(env.per_clip, nominal.per_clip))
+    # the level reaches the env (5 ms of lag moves the zero-residual policy's error by less than 0.1 %)
+    rel = 1e-6 if level == "5ms" else 1e-3
+    assert any(b["mpjpe_mm"] != pytest.approx(c["mpjpe_mm"], rel=rel) for b, c in zip(env.per_clip, nominal.per_clip))
 
 
 # ------------------------------------------------------------------ an rgmt policy on another model

@@ -79,6 +79,11 @@ def test_model_families_change_their_part_of_the_robot_only(library):
     env.reset()
     assert (env.action_delay == 2).all()
     env.close()
+    for level, steps in (("5ms", 1), ("10ms", 2)):
+        env = env_under(library, "latency", level)
+        env.reset()
+        assert (env.physics_delay == steps).all() and (env.action_delay == 0).all()
+        env.close()
 
 
 def test_pushes_push(library):
@@ -112,8 +117,9 @@ def test_each_family_runs_under_the_evaluator(library, family):
         assert meta["command_noise_level"] == 1.0 and meta["noisy_pd_anchor"] is True
     if family == "sensor":
         assert meta["sensor_offset_level"] == 1.0
-    if family == "latency":  # both ways: the PD targets (env) and the actor's observations (transforms)
-        assert meta["observation_delay_steps"] == 1
+    if family == "latency":  # 10 ms each way: 20 ms from the sensors to the motors, in physics steps
+        assert meta["observation_delay_steps"] == 0
+        assert pert.apply_env(G1TrackingEnvConfig()).physics_delay_steps == (4, 4)
 
 
 def test_combined_sets_every_familys_deploy_part_at_once():
@@ -125,8 +131,8 @@ def test_combined_sets_every_familys_deploy_part_at_once():
     dr = cfg.domain_randomization
     assert dr.enabled and dr.foot_friction == (0.3, 0.3) and dr.torso_added_mass == (3.0, 3.0)
     assert dr.kp_scale == (0.9, 1.1) and dr.effort_scale == (0.9, 1.1) and dr.push_interval_s == (1.0, 3.0)
-    assert cfg.action_delay_steps == (1, 1)
+    assert cfg.action_delay_steps == (0, 0) and cfg.physics_delay_steps == (4, 4)
     knobs = both.apply_evaluation(EvaluationConfig())
-    assert knobs.observation_delay_steps == 1 and knobs.sensor_offset_level == 1.0
+    assert knobs.observation_delay_steps == 0 and knobs.sensor_offset_level == 1.0
     assert knobs.command_noise_level == 1.0 and knobs.noisy_pd_anchor
     assert all(f in both.describe for f in FAMILIES) and not base.domain_randomization.enabled

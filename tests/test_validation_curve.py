@@ -93,3 +93,39 @@ def test_curves_run_on_clean_commands_whatever_the_run_trained_with(smoke_checkp
         mod.check_protocol(path, current, True, trained_command_noise=1.0)
     mod.check_protocol(path, current, True, trained_command_noise=0.0)  # measured clean anyway: recorded as such
     assert json.loads(path.read_text())["commands"] == mod.CLEAN
+
+
+def mod_segments(clip):
+    from rgmt.evaluation.rollout import plan_segments
+    from rgmt.motion.library import MotionLibrary
+
+    return plan_segments(MotionLibrary.from_paths([clip]), 0.6)
+
+
+def test_get_up_curve_rows_baseline_and_its_own_protocol(smoke_checkpoint, tmp_path):
+    """--get-up: the fallen-start test at every checkpoint, with the zero-residual floor, into a
+    folder that a tracking curve cannot share."""
+    mod = load_script(REPO / "benchmarks" / "validation_curve.py", "bench_validation_curve")
+    run = smoke_checkpoint.parent.parent
+    clip = _csv(tmp_path / "held_out.csv", T=90)
+    out = tmp_path / "get_up"
+    argv = ["--run", str(run), "--motions", str(clip), "--every", "1", "--seeds", "2", "--segment-s", "0.6", "--out", str(out), "--get-up"]
+    assert mod.main(argv) == 0
+    rows = mod.read_curve(out / "curve.csv")
+    assert [r["iteration"] for r in rows] == [1, 2]
+    starts = 2 * len(mod_segments(clip))  # every segment start, 2 seeds
+    assert all(0.0 <= r["got_up"] <= 1.0 and abs(r["got_up"] * starts - round(r["got_up"] * starts)) < 1e-9 for r in rows)
+    assert all(r["time_to_get_up_s"] != r["time_to_get_up_s"] or 0.0 < r["time_to_get_up_s"] <= 3.0 for r in rows)
+    floor = json.loads((out / "baselines.json").read_text())["zero-residual"]
+    assert 0.0 <= floor["got_up"] <= 1.0
+    assert json.loads((out / "protocol.json").read_text())["test"] == "get_up"
+    assert (out / "curve.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="another protocol"):  # a tracking curve is refused in its folder
+        mod.main(argv[:-1])
+    with pytest.raises(SystemExit):
+        mod.main([*argv, "--peer", "twist2"])
+    # a checkpoint as a baseline: evaluated once beside the floor
+    assert mod.main([*argv, "--baseline", f"start={smoke_checkpoint}"]) == 0
+    assert set(json.loads((out / "baselines.json").read_text())) == {"zero-residual", "start"}
+    with pytest.raises(SystemExit, match="give NAME=CHECKPOINT"):
+        mod.main([*argv, "--baseline", str(smoke_checkpoint)])

@@ -109,6 +109,10 @@ class DomainRandomizationConfig:
     kd_scale: tuple[float, float] = (0.9, 1.1)
     torso_added_mass: tuple[float, float] = (0.0, 0.0)  # kg, uniform: a payload at the torso's COM (rgmt's)
     effort_scale: tuple[float, float] = (1.0, 1.0)  # the motors' torque limits x this (rgmt's)
+    # each joint's armature (reflected rotor inertia) x this, drawn per world and joint (rgmt's):
+    # benchmarks/model_gap.py found the armature to be what a policy trained on rgmt's model fails
+    # on in TWIST2's model; (0, 1.5) spans no rotor inertia to half again rgmt's values
+    armature_scale: tuple[float, float] = (1.0, 1.0)
     push_interval_s: tuple[float, float] = (1.0, 3.0)  # BeyondMimic
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)  # m/s, uniform ±
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)  # rad/s, uniform ±
@@ -162,6 +166,12 @@ class G1TrackingEnvConfig:
     # whole target is late, reference included, as a command delayed on its way to the robot's motor
     # drivers would be; the policy still sees its own last action. (0, 0): none.
     action_delay_steps: tuple[int, int] = (0, 0)
+    # Sensor-to-torque latency at physics-step granularity (5 ms a step at 200 Hz): the PD target
+    # computed at a control step reaches the motors this many physics steps into the step (the
+    # previous target drives the steps before), drawn per env at each reset in [lo, hi] with
+    # hi <= decimation (a whole control step: use action_delay_steps beyond). The latency
+    # curriculum phases it in as it does action_delay_steps. (0, 0): none.
+    physics_delay_steps: tuple[int, int] = (0, 0)
     max_joint_velocity: float = 200.0  # rad/s or m/s: beyond this a world counts as unstable
     reward: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)

@@ -1,7 +1,7 @@
 """Domain randomisation: per-world model parameters at startup, velocity pushes at intervals.
 
 Model parameters (foot friction, torso COM, link masses, PD gains, a torso payload, the motors'
-torque limits; the last two one value per world) are drawn once per world when
+torque limits, the joints' armature; the payload and torque limits one value per world) are drawn once per world when
 the env is built, as BeyondMimic does ("startup" events), so the step and reset paths stay free
 of model edits. Pushes add a random root velocity to the worlds whose push timer ran out.
 
@@ -41,6 +41,8 @@ def draw_model_randomization(cfg: DomainRandomizationConfig, n: int, nbody: int,
         kd_scale=u(*cfg.kd_scale, n, nu),
         added_mass=u(*cfg.torso_added_mass, n) if tuple(cfg.torso_added_mass) != (0.0, 0.0) else None,
         effort_scale=u(*cfg.effort_scale, n, 1).expand(n, nu).contiguous() if tuple(cfg.effort_scale) != (1.0, 1.0) else None,
+        # drawn last, so that the other draws of a config without it keep their streams
+        armature_scale=u(*cfg.armature_scale, n, nu) if tuple(cfg.armature_scale) != (1.0, 1.0) else None,
     )
 
 
@@ -72,7 +74,7 @@ def drawn_values(params: ModelRandomization) -> dict[str, np.ndarray]:
     return {k: getattr(params, f).cpu().numpy() for k, f in (
         ("foot_friction", "foot_friction"), ("torso_com_offset", "com_offset"), ("mass_scale", "mass_scale"),
         ("kp_scale", "kp_scale"), ("kd_scale", "kd_scale"), ("torso_added_mass", "added_mass"),
-        ("effort_scale", "effort_scale")) if getattr(params, f) is not None}
+        ("effort_scale", "effort_scale"), ("armature_scale", "armature_scale")) if getattr(params, f) is not None}
 
 
 class DomainRandomizer:

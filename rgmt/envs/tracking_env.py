@@ -148,6 +148,13 @@ class G1TrackingEnv(EnvBase):
         # the last hi + 1 PD targets, newest first: what reaches the motors is action_delay steps old
         self._target_history = z(n, hi + 1, g1.NUM_JOINTS) if hi > 0 else None
         self._env_index = torch.arange(n, device=dev)
+        plo, phi = (int(v) for v in cfg.physics_delay_steps)
+        if not 0 <= plo <= phi <= self.decimation:
+            raise ValueError(f"physics_delay_steps must be (lo, hi) with 0 <= lo <= hi <= decimation ({self.decimation}) "
+                             f"physics steps, got {cfg.physics_delay_steps} (longer delays: action_delay_steps)")
+        self.physics_delay = z(n, dtype=torch.long)  # per env, drawn at reset
+        # the target the motors were last sent: it drives the first physics_delay steps of the next control step
+        self._sent_target = z(n, g1.NUM_JOINTS) if phi > 0 else None
         self.recovering = z(n, dtype=torch.bool)
         self.reference_held = z(n, dtype=torch.bool)  # hold_reference: the frame stays while set
         self.recovery_env = z(n, dtype=torch.bool)
@@ -278,6 +285,10 @@ class G1TrackingEnv(EnvBase):
             self.action_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng)
             # until the first targets arrive the motors hold the start's reference pose (a = 0)
             self._target_history[ids] = ref["joint_pos"][:, None, :]
+        if self._sent_target is not None:
+            lo, hi = (int(v) for v in cfg.physics_delay_steps)
+            self.physics_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng)
+            self._sent_target[ids] = ref["joint_pos"]
         root_ref_pos, root_ref_quat = ref["root_pos"], ref["root_quat"]
         # --- reference state initialisation with BeyondMimic's noise ranges
         pos = root_ref_pos + self._uniform((k, 3), [r.pos_xy, r.pos_xy, r.pos_z])
@@ -338,7 +349,11 @@ class G1TrackingEnv(EnvBase):
             self._target_history = torch.cat([target[:, None], self._target_history[:, :-1]], dim=1)
             target = self._target_history[self._env_index, self.action_delay]
         xfrc = self._external_forces()
-        unstable = self.sim.step(target, xfrc)
+        if self._sent_target is None:
+            unstable = self.sim.step(target, xfrc)
+        else:  # the new target lands physics_delay physics steps into the control step
+            unstable = self.sim.step(target, xfrc, ctrl_prev=self._sent_target, delay=self.physics_delay)
+            self._sent_target = target
         state = self.sim.state
         # advance the reference; recovery envs hold their frame until they have stood up
         self.episode_step += 1
@@ -484,8 +499,9 @@ class G1TrackingEnv(EnvBase):
         self.recovery_scale = float(scale)
 
     def set_latency_scale(self, share: float) -> None:
-        """Share of the coming resets whose action delay is drawn from ``action_delay_steps``; the
-        rest get its lower end (latency curriculum; 1 = all)."""
+        """Share of the coming resets whose action and physics-step delays are drawn from
+        ``action_delay_steps`` and ``physics_delay_steps``; the rest get their lower ends (latency
+        curriculum; 1 = all)."""
         self.latency_scale = check_latency_share(share)
 
     def config_dict(self) -> dict:

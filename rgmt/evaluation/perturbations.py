@@ -18,8 +18,11 @@ tracking task; the levels are the robustness suite's):
   ±(0.025, 0.05, 0.05) m; deploy 3 kg;
 * ``motor``: kp and kd x 0.8 / 1.0 / 1.2, and the torque limits x 0.8 (``torque 0.8``); deploy:
   kp, kd and torque limits each drawn per world within ±10 %;
-* ``latency``: the PD target reaches the motors, and the actor reads its observations, 0 / 1 / 2
-  control steps late (0 / 20 / 40 ms each way); deploy 20 ms;
+* ``latency``: sensor-to-torque latency of 5 / 10 ms (``5ms``, ``10ms``: the PD target lands 1 / 2
+  physics steps into its control step), and the PD target reaching the motors and the actor
+  reading its observations 0 / 1 / 2 control steps late (0 / 20 / 40 ms each way); deploy 10 ms
+  each way, as the 20 ms of sensor-to-torque latency they add up to (4 physics steps; users
+  report 5-20 ms of DDS jitter on G1 deployments);
 * ``sensor``: per-episode gyro bias, IMU tilt and joint-encoder offsets (±0.02 rad) at
   0.5 / 1 / 2 times :class:`~rgmt.transforms.observation_noise.ObservationNoiseConfig`'s offset
   ranges; deploy 1;
@@ -37,6 +40,7 @@ from dataclasses import dataclass, field, replace
 from typing import Callable
 
 from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.robot import g1
 
 __all__ = ["Perturbation", "FAMILIES", "family_levels", "perturbation", "combine", "COMBINED", "DEPLOY"]
 
@@ -57,7 +61,7 @@ def _neutral(cfg: G1TrackingEnvConfig) -> G1TrackingEnvConfig:
     dr.enabled = True
     dr.foot_friction = (NOMINAL_FOOT_FRICTION, NOMINAL_FOOT_FRICTION)
     dr.torso_com_offset = (0.0, 0.0, 0.0)
-    dr.mass_scale = dr.kp_scale = dr.kd_scale = dr.effort_scale = (1.0, 1.0)
+    dr.mass_scale = dr.kp_scale = dr.kd_scale = dr.effort_scale = dr.armature_scale = (1.0, 1.0)
     dr.torso_added_mass = (0.0, 0.0)
     dr.push_interval_s = NEVER
     return cfg
@@ -121,6 +125,15 @@ def _latency(steps: int):
     return env, f"PD targets and the actor's observations {steps} control step(s) late", {"observation_delay_steps": steps}, {}
 
 
+def _physics_latency(ms: float, text: str = ""):
+    steps = int(round(ms / 1000.0 / g1.PHYSICS_DT))
+
+    def env(cfg):
+        cfg.physics_delay_steps = (steps, steps)
+        return cfg
+    return env, text or f"PD targets {ms:g} ms ({steps} physics steps) after the sensors are read", {}, {}
+
+
 def _table(entries: dict[str, tuple], family: str, knobs: Callable | None = None) -> dict[str, Perturbation]:
     out = {}
     for level, made in entries.items():
@@ -141,7 +154,10 @@ def _families() -> dict[str, dict[str, Perturbation]]:
         "motor": _table({"0.8": _motor((0.8, 0.8), (1.0, 1.0)), "1.0": _motor((1.0, 1.0), (1.0, 1.0)),
                          "1.2": _motor((1.2, 1.2), (1.0, 1.0)), "torque 0.8": _motor((1.0, 1.0), (0.8, 0.8)),
                          DEPLOY: _motor((0.9, 1.1), (0.9, 1.1))}, "motor"),
-        "latency": _table({"0": _latency(0), "1": _latency(1), "2": _latency(2), DEPLOY: _latency(1)}, "latency"),
+        "latency": _table({"0": _latency(0), "5ms": _physics_latency(5.0), "10ms": _physics_latency(10.0), "1": _latency(1),
+                           "2": _latency(2),
+                           DEPLOY: _physics_latency(20.0, "10 ms each way: PD targets 20 ms (4 physics steps) after the sensors are read")},
+                          "latency"),
         "sensor": _table({"0.5": 0.5, "1": 1.0, "2": 2.0, DEPLOY: 1.0}, "sensor",
                          knobs=lambda v: {"sensor_offset_level": float(v)}),
         "command_noise": _table({"0": 0.0, "1": 1.0, "2": 2.0, "5": 5.0, DEPLOY: 1.0}, "command_noise",
@@ -174,7 +190,7 @@ def combine(parts, family: str = COMBINED, level: str = DEPLOY) -> Perturbation:
         for name, value in fields.items():
             setattr(cfg.domain_randomization, name, value)
         for part in parts:
-            if not part.randomizes:  # latency: its env function sets the action delay only
+            if not part.randomizes:  # latency: its env function sets the delays only
                 cfg = part.env(cfg)
         return cfg
 

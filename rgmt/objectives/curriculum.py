@@ -19,7 +19,8 @@ class CurriculumConfig:
     # (0, 0) are the paper's: recovery starts at the full probability from the first iteration.
     recovery_start_progress: float = 0.0
     recovery_full_progress: float = 0.0
-    # Share of resets that draw a latency (env.action_delay_steps, transforms.observation_delay_steps;
+    # Share of resets that draw a latency (env.action_delay_steps, env.physics_delay_steps,
+    # transforms.observation_delay_steps;
     # the others get the range's lower end): 0 until latency_start_progress, then linear to 1 at
     # latency_full_progress. The defaults (0, 0): every reset draws from the start. A release
     # fine-tuned with a full step each way at once lost its tracking (docs/results/robustness.md).

@@ -427,6 +427,11 @@ def validate_config(cfg: TrainConfig) -> None:
     if not 0 <= lo <= hi:
         raise FlagValueError(f"--env.action_delay_steps is {lo} {hi}", "on the command line",
                              "give LO HI control steps with 0 <= LO <= HI (1 step = 20 ms at 50 Hz)")
+    lo, hi = env.physics_delay_steps
+    if not 0 <= lo <= hi <= env.decimation:
+        raise FlagValueError(f"--env.physics_delay_steps is {lo} {hi}", "on the command line",
+                             f"give LO HI physics steps with 0 <= LO <= HI <= --env.decimation ({env.decimation}; "
+                             "1 step = 5 ms at 200 Hz); longer delays: --env.action_delay_steps")
     check_choice("--run.logger", run.logger, LOGGERS)
     check_choice("--arch.history_encoder", cfg.arch.history_encoder, HISTORY_ENCODERS)
     check_choice("--arch.command_encoder", cfg.arch.command_encoder, COMMAND_ENCODERS)

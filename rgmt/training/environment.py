@@ -50,6 +50,7 @@ def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfi
     cfg.fall_recovery.enabled = False
     cfg.domain_randomization.enabled = False
     cfg.action_delay_steps = (0, 0)  # latency is randomisation too: a perturbation of its own (not the nominal protocol)
+    cfg.physics_delay_steps = (0, 0)
     t = cfg.termination
     t.anchor_height_threshold = t.orientation_threshold = t.end_effector_height_threshold = float("inf")
     t.episode_length_s = 1e9

@@ -3,9 +3,12 @@
 The env talks to physics only through :class:`SimBackend`, a deliberately small interface:
 
 =========================  ====================================================================
-``step(ctrl, xfrc)``        ``decimation`` physics steps with joint targets ``ctrl`` [N, nu] and
-                            external body wrenches ``xfrc`` [N, nbody, 6] (world frame, force
-                            then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N]
+``step(ctrl, xfrc,          ``decimation`` physics steps with joint targets ``ctrl`` [N, nu] and
+ctrl_prev, delay)``         external body wrenches ``xfrc`` [N, nbody, 6] (world frame, force
+                            then torque, as MuJoCo's ``xfrc_applied``); returns ``unstable`` [N].
+                            With ``delay`` [N] (physics steps, 0..decimation) the first
+                            ``delay[i]`` steps of world ``i`` are driven by ``ctrl_prev[i]``: a
+                            target that arrives within the control step (sensor-to-torque latency)
 ``set_state(ids, q, v)``    overwrite qpos/qvel of rows ``ids`` and recompute their kinematics
                             (``reset=True`` also clears warm starts, warnings and forces)
 ``settle(ids, ctrl, n, h)`` let rows ``ids`` fall/settle for ``n`` physics steps (recovery starts),
@@ -72,6 +75,7 @@ class ModelRandomization:
     # stays (a compact load); None: none
     added_mass: Tensor | None = None  # [N]
     effort_scale: Tensor | None = None  # [N, nu] multiplies the actuators' force limits; None: nominal
+    armature_scale: Tensor | None = None  # [N, nv - 6] multiplies each joint dof's armature; None: nominal
 
 
 class SimBackend(Protocol):
@@ -84,7 +88,8 @@ class SimBackend(Protocol):
     device: torch.device
     model: mujoco.MjModel
 
-    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor: ...
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None, ctrl_prev: Tensor | None = None,
+             delay: Tensor | None = None) -> Tensor: ...
 
     def set_state(self, env_ids: Tensor, qpos: Tensor, qvel: Tensor, reset: bool = True) -> None: ...
 
@@ -131,6 +136,24 @@ def state_from_mujoco(qpos, qvel, xpos, xquat, cvel, root_com, cfrc_ext, device,
         body_ang_vel_w=ang,
         contact_force=t(cfrc_ext)[:, 1:, 3:].norm(dim=-1),
     )
+
+
+def armature_rows(scale: Tensor, model: mujoco.MjModel) -> np.ndarray:
+    """``ModelRandomization.armature_scale`` as numpy [N, nv - 6], checked against the model's joint dofs."""
+    a = scale.detach().to("cpu", torch.float64).numpy()
+    if a.shape[-1] != model.nv - 6:
+        raise ValueError(f"armature_scale has {a.shape[-1]} values per world; the model has {model.nv - 6} joint dofs")
+    return a
+
+
+def delay_segments(delay: np.ndarray, decimation: int) -> list[tuple[int, int, np.ndarray]]:
+    """A control step with per-world target delays ``delay`` [N] (physics steps) as runs of physics
+    steps in which every world holds one control: ``(first, count, late)`` with ``late`` [N] the
+    worlds still on their previous target. Only the distinct delays cut the step, so a batch
+    with no delay (or all worlds at one) is a single run."""
+    d = np.clip(np.asarray(delay, dtype=np.int64).reshape(-1), 0, decimation)
+    cuts = sorted({0, decimation} | set(d[(d > 0) & (d < decimation)].tolist()))
+    return [(a, b - a, d > a) for a, b in zip(cuts[:-1], cuts[1:])]
 
 
 class HostStateCache:

@@ -30,7 +30,8 @@ import torch
 from mujoco import batch as mj_batch
 from torch import Tensor
 
-from rgmt.envs.sim.base import CLOCK_EPOCH, HostStateCache, ModelRandomization, SimState, state_from_mujoco
+from rgmt.envs.sim.base import (CLOCK_EPOCH, HostStateCache, ModelRandomization, SimState, armature_rows, delay_segments,
+                                state_from_mujoco)
 
 # sensors whose evaluation makes mj_step run mj_rnePostConstraint (and so fill cfrc_ext)
 _RNE_POST_SENSORS = {
@@ -126,8 +127,8 @@ class MujocoBatchBackend(HostStateCache):
         return ids, order
 
     # ------------------------------------------------------------------ interface
-    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor:
-        self._ctrl[:] = _np(ctrl)
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None, ctrl_prev: Tensor | None = None,
+             delay: Tensor | None = None) -> Tensor:
         if xfrc is not None:
             self._xfrc[:] = _np(xfrc).reshape(self._xfrc.shape)
             self._xfrc_set = True
@@ -138,7 +139,14 @@ class MujocoBatchBackend(HostStateCache):
         # BADQPOS / BADQVEL), which sets its time back to 0; clocks start at CLOCK_EPOCH, so a
         # clock below its value before the step reveals the reset.
         t0 = self._time.copy()
-        self._call(self.batch.step, None, nstep=self.decimation)
+        if delay is None:
+            self._ctrl[:] = _np(ctrl)
+            self._call(self.batch.step, None, nstep=self.decimation)
+        else:  # one batch call per run of physics steps in which no world's target changes
+            new, prev = _np(ctrl), _np(ctrl_prev)
+            for _, count, late in delay_segments(delay.detach().cpu().numpy(), self.decimation):
+                self._ctrl[:] = np.where(late[:, None], prev, new)
+                self._call(self.batch.step, None, nstep=count)
         q, v = self._qpos, self._qvel
         bad = (self._time < t0) | ~np.isfinite(q).all(1) | ~np.isfinite(v).all(1)
         bad |= np.abs(np.nan_to_num(v, nan=0.0)).max(1) > self.max_joint_velocity
@@ -204,6 +212,8 @@ class MujocoBatchBackend(HostStateCache):
             b.expand("body_mass")[:, body] += _np(params.added_mass)
         if params.effort_scale is not None:
             b.expand("actuator_forcerange")[:] = base.actuator_forcerange * _np(params.effort_scale)[:, :, None]
+        if params.armature_scale is not None:
+            b.expand("dof_armature")[:, 6:] = base.dof_armature[6:] * armature_rows(params.armature_scale, base)
         self._models.clear()
 
     def world_model(self, index: int) -> mujoco.MjModel:

@@ -19,7 +19,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rgmt.envs.sim.base import CLOCK_EPOCH as _CLOCK_EPOCH, HostStateCache, ModelRandomization, SimState, state_from_mujoco
+from rgmt.envs.sim.base import (CLOCK_EPOCH as _CLOCK_EPOCH, HostStateCache, ModelRandomization, SimState, armature_rows,
+                                state_from_mujoco)
 
 
 class MujocoCpuBackend(HostStateCache):
@@ -56,6 +57,7 @@ class MujocoCpuBackend(HostStateCache):
         self._cfrc = np.zeros((n, nb, 6))
         self._bad = np.zeros(n, dtype=bool)
         self._ctrl = np.zeros((n, model.nu))
+        self._ctrl_prev, self._delay = np.zeros((n, model.nu)), None  # a step's late targets (step's delay)
         self._xfrc = np.zeros((n, nb, 6))
         self._use_xfrc = False  # write xfrc rows in this step
         self._xfrc_set = False  # the last step applied a wrench
@@ -88,12 +90,16 @@ class MujocoCpuBackend(HostStateCache):
         # velocities are checked for all worlds at once in step().)
         for i in chunk:
             d, m = self.datas[i], self.models[i]
-            d.ctrl[:] = self._ctrl[i]
             if self._use_xfrc:
                 d.xfrc_applied[:] = self._xfrc[i]
             t0 = d.time
-            for _ in range(self.decimation):
-                mujoco.mj_step(m, d)
+            late = int(self._delay[i]) if self._delay is not None else 0
+            if late:  # the previous target drives the physics steps before the new one arrives
+                d.ctrl[:] = self._ctrl_prev[i]
+                mujoco.mj_step(m, d, nstep=late)
+            if late < self.decimation:
+                d.ctrl[:] = self._ctrl[i]
+                mujoco.mj_step(m, d, nstep=self.decimation - late)
             mujoco.mj_rnePostConstraint(m, d)  # fills cfrc_ext (contact forces per body)
             self._bad[i] = d.time < t0
             self._read(i)
@@ -129,8 +135,12 @@ class MujocoCpuBackend(HostStateCache):
         return [c for c in np.array_split(ids, min(self.num_threads, len(ids))) if len(c)]
 
     # ------------------------------------------------------------------ interface
-    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor:
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None, ctrl_prev: Tensor | None = None,
+             delay: Tensor | None = None) -> Tensor:
         self._ctrl[:] = ctrl.detach().to("cpu", torch.float64).numpy()
+        self._delay = None if delay is None else np.clip(delay.detach().cpu().numpy().astype(np.int64), 0, self.decimation)
+        if delay is not None:
+            self._ctrl_prev = ctrl_prev.detach().to("cpu", torch.float64).numpy()
         # no wrench (None) is a zero wrench: a world's MjData keeps the last one, so clear it once
         self._use_xfrc = xfrc is not None or self._xfrc_set
         self._xfrc_set = xfrc is not None
@@ -194,6 +204,7 @@ class MujocoCpuBackend(HostStateCache):
         np64 = lambda t: t.detach().to("cpu", torch.float64).numpy()  # noqa: E731
         friction, com, mass = np64(params.foot_friction), np64(params.com_offset), np64(params.mass_scale)
         kp, kd, b = np64(params.kp_scale), np64(params.kd_scale), params.com_body
+        armature = None if params.armature_scale is None else armature_rows(params.armature_scale, base)
         for i, m in enumerate(self.models):  # once at startup; the hot path never edits models
             m.geom_friction[geoms, 0] = friction[i]
             m.body_ipos[b] = base.body_ipos[b] + com[i]
@@ -206,6 +217,8 @@ class MujocoCpuBackend(HostStateCache):
                 m.body_mass[b] += np64(params.added_mass)[i]
             if params.effort_scale is not None:
                 m.actuator_forcerange[:] = base.actuator_forcerange * np64(params.effort_scale)[i][:, None]
+            if armature is not None:
+                m.dof_armature[6:] = base.dof_armature[6:] * armature[i]
 
     def world_model(self, index: int) -> mujoco.MjModel:
         return self.models[index]

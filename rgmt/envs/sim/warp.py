@@ -51,12 +51,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rgmt.envs.sim.base import CLOCK_EPOCH, ModelRandomization, SimState
+from rgmt.envs.sim.base import CLOCK_EPOCH, ModelRandomization, SimState, armature_rows
 from rgmt.math.quaternion import quat_apply, quat_from_euler_xyz, quat_mul, quat_yaw
 
 # model fields written by randomize_model; one copy per world when per_env_models is set
 _RANDOMIZED_FIELDS = ("geom_friction", "body_ipos", "body_mass", "body_inertia", "actuator_gainprm", "actuator_biasprm",
-                      "actuator_forcerange")
+                      "actuator_forcerange", "dof_armature")
 _INSTALL_HINT = "install them with `pip install 'rgmt[gpu]'` (or `pip install mujoco-warp warp-lang`), or use --env.sim mujoco"
 
 
@@ -129,6 +129,7 @@ class MujocoWarpBackend:
         self._cuda = device.type == "cuda"
         self._use_graph = bool(graph)
         self._host_models: dict[int, mujoco.MjModel] = {}
+        self._ctrl_steps = self._ctrl_step_views = None  # per-physics-step controls, made at the first delayed step
         self._host_datas: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}
 
         with wp.ScopedDevice(self._wpdev):
@@ -233,6 +234,18 @@ class MujocoWarpBackend:
                 mjw.step(m, self.bd)
             mjw.rne_postconstraint(m, self.bd)
 
+    def _physics_delayed(self) -> None:
+        """``_physics`` with a control per physics step, from ``_ctrl_steps`` (a late target)."""
+        wp, mjw, m = self._wp, self._mjw, self.wm
+        for ctrl in self._ctrl_steps:
+            wp.copy(self.wd.ctrl, ctrl)
+            mjw.step(m, self.wd)
+        mjw.rne_postconstraint(m, self.wd)
+        if self._bank_live and self.recovery == "bank":
+            for _ in range(self.decimation):
+                mjw.step(m, self.bd)
+            mjw.rne_postconstraint(m, self.bd)
+
     def _settle_bank(self, num_steps: int):
         def run():
             for _ in range(num_steps):
@@ -241,15 +254,26 @@ class MujocoWarpBackend:
         return run
 
     # ------------------------------------------------------------------ interface
-    def step(self, ctrl: Tensor, xfrc: Tensor | None = None) -> Tensor:
+    def step(self, ctrl: Tensor, xfrc: Tensor | None = None, ctrl_prev: Tensor | None = None,
+             delay: Tensor | None = None) -> Tensor:
         v = self.v
         v["ctrl"].copy_(ctrl.detach())
+        physics, name = self._physics, "step"
+        if delay is not None:  # each physics step's control, made on the device (nothing read back)
+            if self._ctrl_steps is None:
+                self._ctrl_steps = [self._wp.zeros_like(self.wd.ctrl) for _ in range(self.decimation)]
+                self._ctrl_step_views = [self._wp.to_torch(c, requires_grad=False) for c in self._ctrl_steps]
+            late = delay.to(self.device).reshape(-1, 1)
+            new, prev = ctrl.detach().to(self.device, torch.float32), ctrl_prev.detach().to(self.device, torch.float32)
+            for s, view in enumerate(self._ctrl_step_views):
+                view.copy_(torch.where(late > s, prev, new))
+            physics, name = self._physics_delayed, "step_delayed"
         if xfrc is not None:  # no wrench (None) is a zero wrench, as in the CPU backends
             v["xfrc_applied"].copy_(xfrc.detach())
         elif self._xfrc_set:
             v["xfrc_applied"].zero_()
         self._xfrc_set = xfrc is not None
-        self._launch(self._physics, key=("step", self._bank_live and self.recovery == "bank"))
+        self._launch(physics, key=(name, self._bank_live and self.recovery == "bank"))
         self._state = None
         if self._bank_live and self.recovery == "bank":
             self._bank_age += self.decimation
@@ -456,6 +480,9 @@ class MujocoWarpBackend:
             t(m.body_mass, requires_grad=False)[:, b] += f(params.added_mass)
         if params.effort_scale is not None:
             t(m.actuator_forcerange, requires_grad=False)[:] = f(base.actuator_forcerange) * f(params.effort_scale)[:, :, None]
+        if params.armature_scale is not None:
+            armature_rows(params.armature_scale, base)  # its shape checked
+            t(m.dof_armature, requires_grad=False)[:, 6:] = f(base.dof_armature[6:]) * f(params.armature_scale)
         self._host_models.clear()
 
     def model_field(self, name: str) -> Tensor:

@@ -134,11 +134,12 @@ class Peer(ABC):
         ctrl[:, actuators] = joint_pos
         return ctrl
 
-    def physics(self, data: mujoco.MjData, ctrl: np.ndarray) -> None:
-        """One policy period of physics with ``ctrl`` held (override for a control law that needs
-        Python at physics rate; the default expects it inside the model's actuators)."""
+    def physics(self, data: mujoco.MjData, ctrl: np.ndarray, nstep: int | None = None) -> None:
+        """``nstep`` physics steps (default: one policy period) with ``ctrl`` held (override for a
+        control law that needs Python at physics rate; the default expects it inside the model's
+        actuators). Sensor-to-torque latency splits a period into two calls."""
         data.ctrl[:] = ctrl
-        mujoco.mj_step(self.model, data, nstep=self.decimation)
+        mujoco.mj_step(self.model, data, nstep=self.decimation if nstep is None else int(nstep))
 
     def body_ids(self, names) -> tuple[np.ndarray, list[int]]:
         """Model body ids of those ``names`` the peer's model has, and their positions in ``names``."""

@@ -144,11 +144,20 @@ class PeerConditions:
             self.push_timer = rng.uniform(*self.push_interval, n)
         lo, hi = (int(v) for v in env.action_delay_steps)
         self.action_delay = np.round(rng.integers(lo, hi + 1, n) * per_step).astype(int)
+        # sensor-to-torque latency (env.physics_delay_steps, rgmt's physics steps) in the peer's own
+        # physics steps: whole policy periods join the action delay, the rest splits a period
+        self.physics_late = np.zeros(n, dtype=int)
+        plo, phi = (int(v) for v in env.physics_delay_steps)
+        if phi > 0:
+            late = np.round(rng.integers(plo, phi + 1, n) * g1.PHYSICS_DT / peer.physics_dt).astype(int)
+            periods, self.physics_late = np.divmod(late, peer.decimation)
+            self.action_delay = self.action_delay + periods
         self.observation_delay = int(round(knobs.observation_delay_steps * per_step))
         self.rng = rng
         # what the motors hold until the first controls arrive, and the states the peer has read
         joints = start_qpos[:, 7:]
         self.sent = np.repeat(peer.pose_ctrl(joints)[:, None], int(self.action_delay.max()) + 1, axis=1) if self.action_delay.any() else None
+        self.applied = peer.pose_ctrl(joints) if self.physics_late.any() else None  # what drives the late physics steps
         self.seen = (np.repeat(start_qpos[:, None], self.observation_delay + 1, axis=1),
                      np.repeat(start_qvel[:, None], self.observation_delay + 1, axis=1)) if self.observation_delay else None
         level = float(knobs.sensor_offset_level)
@@ -185,7 +194,13 @@ class PeerConditions:
     def physics(self, i: int, data: mujoco.MjData, ctrl: np.ndarray) -> None:
         if self.swap is not None:
             self.swap.write(i)
-        self.peer.physics(data, ctrl)
+        late = int(self.physics_late[i])
+        if late:  # the previous control drives the physics steps before this one lands
+            self.peer.physics(data, self.applied[i], nstep=late)
+            self.peer.physics(data, ctrl, nstep=self.peer.decimation - late)
+            self.applied[i] = ctrl
+        else:
+            self.peer.physics(data, ctrl)
 
     def after_frame(self, rows: np.ndarray, datas: list) -> None:
         """After a reference frame's physics: the pushes that are due."""
@@ -204,6 +219,7 @@ class PeerConditions:
 
     def describe(self) -> dict:
         return {"model_fields": self.swap.fields if self.swap else [], "action_delay_policy_periods": sorted(set(self.action_delay.tolist())),
+                "physics_delay_steps": sorted(set(self.physics_late.tolist())),
                 "observation_delay_policy_periods": self.observation_delay, "sensor_offsets": self.offsets is not None,
                 "pushes": self.push_bound is not None}
 

@@ -1,0 +1,261 @@
+"""A training run longer than a session, kept resumable from the repository itself.
+
+    python recipes/long_run.py run pretrained/g1_general_lafan1/training          # start, or resume where it stopped
+    python recipes/long_run.py validate pretrained/g1_general_lafan1/training     # extend the validation curves
+    python recipes/long_run.py save pretrained/g1_general_lafan1/training         # the resume state into the folder
+    python recipes/long_run.py status pretrained/g1_general_lafan1/training       # where it is, without running anything
+
+The folder holds ``plan.json`` (the recipe, the flags of the first start, the run folder, the
+validation sets) and, once saved, what a new machine needs to go on: ``resume.pt`` (the newest
+checkpoint with its optimiser, normaliser, curriculum, sampler and RNG state; at most
+``max_resume_mb``), ``history.npz`` (every logged scalar of the run, which the checkpoint carries
+too but as Python lists that would outgrow the limit: 660 bytes an iteration), ``state.json`` (its
+iteration, samples, hours and sha256) and ``validation/<set>/`` (each curve's rows, baselines and
+protocol).
+
+``run`` resumes from the run folder's ``checkpoints/last.pt`` when the machine still has it, else
+from the folder's ``resume.pt`` (into the same run folder; the validation records are copied
+back so the curves go on rather than start again), else starts the run with the plan's flags.
+Flags after ``--`` go to the recipe: on a resume only those a resume accepts
+(``rgmt.training.config.RESUMABLE_FIELDS``: threads, logging, ``--run.stop_at``).
+``validate`` runs ``benchmarks/validation_curve.py`` for every set of the plan on every kept
+checkpoint at multiples of its ``every`` that the curve does not have yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESUME, STATE, HISTORY = "resume.pt", "state.json", "history.npz"
+
+
+def load_plan(folder: Path) -> dict:
+    path = folder / "plan.json"
+    if not path.is_file():
+        raise SystemExit(f"{folder}: no plan.json (the recipe, its first flags, the run folder, the validation sets)")
+    plan = json.loads(path.read_text())
+    missing = [k for k in ("recipe", "start", "run_dir", "validation") if k not in plan]
+    if missing:
+        raise SystemExit(f"{path}: missing {', '.join(missing)}")
+    return plan
+
+
+def run_dir(plan: dict, given: str | None) -> Path:
+    """The run folder: ``--run-dir``, else the plan's (relative to the repository root)."""
+    path = Path(given or plan["run_dir"]).expanduser()
+    return path if path.is_absolute() else (ROOT / path).resolve()
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def resume_source(folder: Path, run: Path) -> Path | None:
+    """What ``run`` continues from: the machine's own last checkpoint, else the committed one."""
+    for path in (run / "checkpoints" / "last.pt", folder / RESUME):
+        if path.is_file():
+            return path
+    return None
+
+
+def write_history(history: dict, path: Path) -> None:
+    """``{key: [(step, value), ...]}`` as compressed arrays (steps int64, values float32)."""
+    import numpy as np
+
+    arrays = {}
+    for i, (key, rows) in enumerate(sorted(history.items())):
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, 2)
+        arrays[f"k{i}_steps"], arrays[f"k{i}_values"] = rows[:, 0].astype(np.int64), rows[:, 1].astype(np.float32)
+    arrays["keys"] = np.array(sorted(history), dtype=object)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+
+
+def read_history(path: Path) -> dict:
+    import numpy as np
+
+    with np.load(path, allow_pickle=True) as f:
+        return {str(k): list(zip(f[f"k{i}_steps"].tolist(), f[f"k{i}_values"].astype(float).tolist()))
+                for i, k in enumerate(f["keys"])}
+
+
+def committed_checkpoint(folder: Path) -> dict:
+    """The committed resume state with its history put back."""
+    from rgmt.training.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(folder / RESUME, require=("optimizer",))
+    if (folder / HISTORY).is_file():
+        ckpt["history"] = read_history(folder / HISTORY)
+    return ckpt
+
+
+def materialise(folder: Path, run: Path) -> Path:
+    """The committed resume state as a whole checkpoint in the run folder (what ``--resume`` reads)."""
+    from rgmt.training.checkpoint import save_checkpoint
+
+    return save_checkpoint(run / "checkpoints" / "from_repository.pt", committed_checkpoint(folder))
+
+
+def restore_records(folder: Path, run: Path) -> list[str]:
+    """Copy the committed validation records into a run folder that lacks them (a new machine)."""
+    restored = []
+    for src in sorted((folder / "validation").glob("*/curve.csv")):
+        dst = run / "validation" / src.parent.name
+        if not (dst / "curve.csv").is_file():
+            dst.mkdir(parents=True, exist_ok=True)
+            for f in src.parent.iterdir():
+                if f.is_file():
+                    shutil.copy2(f, dst / f.name)
+            restored.append(src.parent.name)
+    return restored
+
+
+def command(plan: dict, folder: Path, run: Path, extra: list[str]) -> list[str]:
+    from rgmt.training.config import resumable_flags
+
+    source = resume_source(folder, run)
+    script = [sys.executable, str(ROOT / plan["recipe"])]
+    if source is None:
+        return [*script, *plan["start"], "--run-dir", str(run), *extra]
+    if source == folder / RESUME:  # the run reads it whole, history included, from the run folder
+        source = run / "checkpoints" / "from_repository.pt"
+    return [*script, "--resume", str(source), "--run-dir", str(run), *resumable_flags(extra)]
+
+
+def cmd_run(args, plan, folder, run) -> int:
+    argv = command(plan, folder, run, args.extra)
+    if args.dry_run:
+        print(" ".join(argv))
+        return 0
+    if resume_source(folder, run) == folder / RESUME:
+        print(f"{run} has no last.pt: resuming from the committed {folder / RESUME}")
+        materialise(folder, run)
+    restored = restore_records(folder, run)
+    if restored:
+        print(f"restored the validation records of {', '.join(restored)} into {run / 'validation'}")
+    print(" ".join(argv), flush=True)
+    return subprocess.call(argv, cwd=ROOT)
+
+
+def validation_argv(entry: dict, run: Path, every: int) -> list[str]:
+    argv = [sys.executable, str(ROOT / "benchmarks" / "validation_curve.py"), "--run", str(run), "--motions", *entry["motions"],
+            "--every", str(entry.get("every", every)), "--seeds", str(entry.get("seeds", 2)),
+            "--out", str(run / "validation" / entry["name"])]
+    if entry.get("get_up"):
+        argv.append("--get-up")
+    for peer in entry.get("peers", []):
+        argv += ["--peer", peer]
+    for name, path in entry.get("baselines", {}).items():
+        argv += ["--baseline", f"{name}={path}"]
+    return argv
+
+
+def cmd_validate(args, plan, folder, run) -> int:
+    restore_records(folder, run)
+    every = int(plan["validation"].get("every", 500))
+    for entry in plan["validation"]["sets"]:
+        if args.only and entry["name"] not in args.only:
+            continue
+        argv = validation_argv(entry, run, every)
+        print(f"--- {entry['name']}: {' '.join(argv)}", flush=True)
+        rc = subprocess.call(argv, cwd=ROOT)
+        if rc:
+            return rc
+    return 0
+
+
+def checkpoint_state(ckpt: dict) -> dict:
+    from rgmt.training.checkpoint import training_cost
+
+    samples, hours = training_cost(ckpt)
+    return {"iteration": int(ckpt["iteration"]), "samples": samples, "train_hours": round(hours, 4),
+            "iterations_planned": int(ckpt["config"]["run"]["iterations"])}
+
+
+def cmd_save(args, plan, folder, run) -> int:
+    last = run / "checkpoints" / "last.pt"
+    if not last.is_file():
+        raise SystemExit(f"{run}: no checkpoints/last.pt to save")
+    from rgmt.training.checkpoint import load_checkpoint, save_checkpoint
+
+    ckpt = load_checkpoint(last, require=("optimizer",))
+    state = checkpoint_state(ckpt)
+    history = ckpt.pop("history", {})
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = save_checkpoint(folder / (RESUME + ".tmp"), ckpt)
+    limit = float(plan.get("max_resume_mb", 10.0))
+    size = tmp.stat().st_size / 2**20
+    if size > limit:
+        tmp.unlink()
+        raise SystemExit(f"{last} without its history is {size:.1f} MB, over the plan's max_resume_mb {limit:g}: not saved")
+    write_history(history, folder / HISTORY)
+    tmp.replace(folder / RESUME)
+    state |= {"sha256": sha256(folder / RESUME), "size_mb": round(size, 2),
+              "history_mb": round((folder / HISTORY).stat().st_size / 2**20, 2),
+              "saved": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    (folder / STATE).write_text(json.dumps(state, indent=2) + "\n")
+    kept = []
+    for curve in sorted((run / "validation").glob("*/curve.csv")):
+        dst = folder / "validation" / curve.parent.name
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in ("curve.csv", "baselines.json", "protocol.json", "curve.png"):
+            if (curve.parent / name).is_file():
+                shutil.copy2(curve.parent / name, dst / name)
+        kept.append(curve.parent.name)
+    print(f"saved iteration {state['iteration']} ({state['samples'] / 1e6:.1f} M samples, {state['train_hours']:.2f} h, "
+          f"{size:.1f} MB) to {folder / RESUME}; validation records: {', '.join(kept) or 'none yet'}")
+    return 0
+
+
+def cmd_status(args, plan, folder, run) -> int:
+    source = resume_source(folder, run)
+    print(f"run folder: {run}")
+    if source is None:
+        print("not started: `run` starts it with the plan's flags")
+        return 0
+    from rgmt.training.checkpoint import load_checkpoint
+
+    ckpt = committed_checkpoint(folder) if source == folder / RESUME else load_checkpoint(source)
+    print(f"resumes from {source}: {json.dumps(checkpoint_state(ckpt))}")
+    committed = folder / STATE
+    if committed.is_file():
+        print(f"committed: {committed.read_text().strip()}")
+    for curve in sorted((run / "validation").glob("*/curve.csv")):
+        rows = curve.read_text().strip().splitlines()
+        print(f"validation {curve.parent.name}: {len(rows) - 1} rows; last: {rows[-1] if len(rows) > 1 else '-'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    argv = argv[: argv.index("--")] if "--" in argv else argv
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("action", choices=("run", "validate", "save", "status"))
+    p.add_argument("folder", help="the run's folder in the repository (holds plan.json)")
+    p.add_argument("--run-dir", default=None, help="the run folder (default: the plan's)")
+    p.add_argument("--dry-run", action="store_true", help="run: print the command only")
+    p.add_argument("--only", nargs="+", default=None, help="validate: these sets only")
+    args = p.parse_args(argv)
+    args.extra = extra
+    folder = Path(args.folder)
+    plan = load_plan(folder)
+    run = run_dir(plan, args.run_dir)
+    return {"run": cmd_run, "validate": cmd_validate, "save": cmd_save, "status": cmd_status}[args.action](args, plan, folder, run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
