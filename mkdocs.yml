@@ -68,6 +68,7 @@ nav:
       - Stream a reference in real time: guides/streaming.md
       - Run on the Unitree G1 (DDS): guides/robot.md
       - Use rgmt in your own loop: guides/own-loop.md
+      - Use a released policy in your own code: guides/own-code.md
   - Results:
       - results/index.md
       - CPU training runs: results/cpu-runs.md
@@ -84,6 +85,7 @@ nav:
       - rgmt.motion: api/motion.md
       - rgmt.envs: api/envs.md
       - rgmt.transforms: api/transforms.md
+      - rgmt.policy: api/policy.md
       - rgmt.modules: api/modules.md
       - rgmt.objectives: api/objectives.md
       - rgmt.training: api/training.md

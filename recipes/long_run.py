@@ -4,6 +4,7 @@
     python recipes/long_run.py validate pretrained/g1_general_lafan1/training     # extend the validation curves
     python recipes/long_run.py save pretrained/g1_general_lafan1/training         # the resume state into the folder
     python recipes/long_run.py status pretrained/g1_general_lafan1/training       # where it is, without running anything
+    python recipes/long_run.py figure pretrained/g1_general_lafan1/training       # every validation curve in one PNG
 
 The folder holds ``plan.json`` (the recipe, the flags of the first start, the run folder, the
 validation sets) and, once saved, what a new machine needs to go on: ``resume.pt`` (the newest
@@ -239,22 +240,68 @@ def cmd_status(args, plan, folder, run) -> int:
     return 0
 
 
+def cmd_figure(args, plan, folder, run) -> int:
+    """One figure of every validation set's headline metric against samples and hours, with the
+    baselines each set measured (dashed): where the run is, at a glance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from validation_curve import read_curve
+
+    sets = [e for e in plan["validation"]["sets"] if (run / "validation" / e["name"] / "curve.csv").is_file()]
+    if not sets:
+        raise SystemExit(f"{run / 'validation'}: no curves yet (run `validate` first)")
+    fig, axes = plt.subplots(2, len(sets), figsize=(4.8 * len(sets), 7), squeeze=False)
+    for c, entry in enumerate(sets):
+        base = run / "validation" / entry["name"]
+        rows = sorted(read_curve(base / "curve.csv"), key=lambda r: r["iteration"])
+        key, label = ("got_up", "got up (%)") if entry.get("get_up") else ("success", "success (%)")
+        baselines = json.loads((base / "baselines.json").read_text()) if (base / "baselines.json").is_file() else {}
+        for r, (x, xlabel, scale) in enumerate((("samples", "samples of this run (millions)", 1e-6),
+                                                ("train_hours", "training hours (this run)", 1.0))):
+            ax = axes[r, c]
+            offset = plan.get("samples_before" if x == "samples" else "hours_before", 0.0)  # what the start cost
+            ax.plot([(row[x] - offset) * scale for row in rows], [100 * row[key] for row in rows], marker="o", ms=3,
+                    label=plan.get("name", run.name))
+            for i, (name, b) in enumerate(baselines.items()):
+                if key in b:
+                    ax.axhline(100 * b[key], ls="--", lw=1, color=f"C{i + 1}", label=name)
+            ax.set_ylim(-2, 102)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(label)
+            ax.set_title(f"{entry['name']}: {' '.join(entry['motions'])}", fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0, c].legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(args.out or folder / "validation.png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(out)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     extra = argv[argv.index("--") + 1:] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("action", choices=("run", "validate", "save", "status"))
+    p.add_argument("action", choices=("run", "validate", "save", "status", "figure"))
     p.add_argument("folder", help="the run's folder in the repository (holds plan.json)")
     p.add_argument("--run-dir", default=None, help="the run folder (default: the plan's)")
     p.add_argument("--dry-run", action="store_true", help="run: print the command only")
     p.add_argument("--only", nargs="+", default=None, help="validate: these sets only")
+    p.add_argument("--out", default=None, help="figure: the PNG (default: FOLDER/validation.png)")
     args = p.parse_args(argv)
     args.extra = extra
     folder = Path(args.folder)
     plan = load_plan(folder)
     run = run_dir(plan, args.run_dir)
-    return {"run": cmd_run, "validate": cmd_validate, "save": cmd_save, "status": cmd_status}[args.action](args, plan, folder, run)
+    actions = {"run": cmd_run, "validate": cmd_validate, "save": cmd_save, "status": cmd_status, "figure": cmd_figure}
+    return actions[args.action](args, plan, folder, run)
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ from rgmt.evaluation.model_card import BASELINE, markdown_tables, model_card, pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling recipes (export_onnx, evaluate)
 
-RELEASE_KEYS = ("config", "actor", "iteration", "world_size", "parameter_counts")
+RELEASE_KEYS = ("config", "actor", "iteration", "world_size", "parameter_counts", "interface")
 # the source may be a run's checkpoint or the average of several (recipes/average_checkpoints.py)
 
 
@@ -70,6 +70,10 @@ def slim_checkpoint(source: Path, out: Path) -> dict:
     if "averaged" in ckpt:  # recipes/average_checkpoints.py: the mean of these checkpoints' weights
         provenance["averaged"] = ckpt["averaged"]
     payload = {k: ckpt[k] for k in RELEASE_KEYS if k in ckpt} | {"release": provenance}
+    if "interface" not in payload:  # a source from before it was recorded: a release loads without an env
+        from rgmt.evaluation.policies import legacy_interface
+
+        payload["interface"] = legacy_interface(source, ckpt)
     save_checkpoint(out, payload)
     return provenance
 

@@ -335,7 +335,8 @@ class G1TrackingEnv(EnvBase):
 
     def _step_impl(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg = self.config
-        action = tensordict.get("action").to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
+        # detached: physics is not differentiable, and a policy called outside no_grad must not make it seem so
+        action = tensordict.get("action").detach().to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
         if cfg.pd_anchor_key is None:
             q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
         else:

@@ -79,52 +79,46 @@ def check_policy_fits(policy: str | Path, library, control_dt: float, num_joints
             f"give motions of the {g1.NUM_JOINTS}-DoF G1 (rgmt's readers pad 23-DoF files to 29 themselves)")
 
 
-def _weights_mismatch(module: nn.Module, state) -> str:
-    """What differs between a network and the weights offered for it, in a few words."""
-    if not isinstance(state, dict):
-        return f"the weights are a {type(state).__name__}, not a state dict"
-    mine = module.state_dict()
-    missing, unexpected = sorted(set(mine) - set(state)), sorted(set(state) - set(mine))
-    if missing or unexpected:
-        example = (missing or unexpected)[0]
-        return f"{len(missing)} weights missing, {len(unexpected)} unexpected, e.g. {example!r}"
-    for k, v in mine.items():
-        theirs = state[k]
-        if getattr(theirs, "shape", None) != v.shape:
-            return f"{k!r} is {tuple(getattr(theirs, 'shape', ()))} in the file, {tuple(v.shape)} in the network"
-    return "the weights do not load"
-
-
-def load_checkpoint_policy(path: str | Path, device: str | torch.device = "cpu", library=None) -> LoadedPolicy:
-    """Rebuild the actor of a training checkpoint (``runs/.../checkpoints/last.pt``) in eval mode.
-
-    The actor's specs depend on the observation layout only, not on the clips, so any
-    ``library`` (default: the bundled clips) serves to build it; it must be at the policy's
-    control rate (:func:`check_policy_fits`). A file that is not an rgmt checkpoint, or whose
-    weights do not fit the network its config describes, raises :class:`~rgmt.errors.CheckpointError`.
-    """
+def legacy_interface(path: str | Path, ckpt: dict, device="cpu") -> dict:
+    """The policy interface of a checkpoint from before it was recorded: the actor its config
+    describes, built for the specs of a one-env env on the bundled clips (the old way to learn
+    the observation shapes)."""
     from rgmt.motion.library import MotionLibrary
-    from rgmt.training.checkpoint import load_checkpoint
+    from rgmt.policy import policy_interface
     from rgmt.training.config import TrainConfig
     from rgmt.training.environment import make_env
 
-    ckpt = load_checkpoint(path, map_location=device, require=("config", "actor"))
     try:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (TypeError, KeyError, AttributeError) as err:  # a config of another rgmt version or program
         raise CheckpointError(path, f"its config is not one this rgmt reads ({brief(err)})") from err
-    library = MotionLibrary.bundled(device=device) if library is None else library
-    check_policy_fits(path, library, g1.PHYSICS_DT * cfg.env.decimation)
-    env = make_env(library, 1, cfg.env, cfg.transforms, device=str(device))
+    env = make_env(MotionLibrary.bundled(device=device), 1, cfg.env, cfg.transforms, device=str(device))
     try:
-        actor = build_actor(cfg, env).to(device)
+        base = env.base_env
+        return policy_interface(build_actor(cfg, env), env.observation_spec, base.step_dt, base.action_scale.tolist(),
+                                base.default_joint_pos.tolist())
     finally:
         env.close()
+
+
+def load_checkpoint_policy(path: str | Path, device: str | torch.device = "cpu", library=None) -> LoadedPolicy:
+    """The actor of a checkpoint (``runs/.../checkpoints/last.pt``, a release's ``policy.pt``) in
+    eval mode, as :func:`rgmt.load_policy` loads it, with the config it was trained with.
+
+    ``library``, where given, is checked to be tracked at the policy's control rate and joint count
+    (:func:`check_policy_fits`). A file that is not an rgmt checkpoint, or whose weights do not fit
+    the network its config describes, raises :class:`~rgmt.errors.CheckpointError`.
+    """
+    from rgmt.policy import load_policy_and_checkpoint
+    from rgmt.training.config import TrainConfig
+
+    actor, ckpt = load_policy_and_checkpoint(path, device)
     try:
-        actor.load_state_dict(ckpt["actor"])
-    except (RuntimeError, KeyError, TypeError, AttributeError) as err:  # missing/unexpected keys, shapes
-        raise CheckpointError(path, f"its actor weights do not fit the network its config describes ({_weights_mismatch(actor, ckpt['actor'])})") from err
-    actor.eval()
+        cfg = TrainConfig.from_dict(ckpt["config"])
+    except (TypeError, KeyError, AttributeError) as err:  # a config of another rgmt version or program
+        raise CheckpointError(path, f"its config is not one this rgmt reads ({brief(err)})") from err
+    if library is not None:
+        check_policy_fits(path, library, float(actor.interface["control_dt"]), int(actor.interface["action"]["dim"]))
     averaged = ckpt.get("averaged") or (ckpt.get("release") or {}).get("averaged") or {}
     return LoadedPolicy(actor, cfg, int(ckpt.get("iteration", -1)), str(path), tuple(averaged.get("iterations", ())))
 

@@ -247,28 +247,19 @@ def _trailing(spec, key, n: int) -> tuple[int, ...]:
     return tuple(spec[key].shape[-n:])
 
 
-def make_actor_critic(
+def make_actor(
     obs_spec,
     action_spec,
     history_encoder: str = "causal_transformer",
     command_encoder: str = "cross_attention",
     config: ModelConfig | None = None,
-    **sizes,
-) -> tuple[ProbabilisticActor, ValueOperator]:
-    """Build ``(actor, critic)`` for the observation keys of ``rgmt.keys``.
-
-    ``obs_spec`` is a ``Composite`` holding ``proprio_history [.., K+1, 93]``, ``command_window
-    [.., 2L+1, 38]``, ``actor_proprio``, ``proprio``, ``command`` and, optionally,
-    ``command_window_mask`` (then the actor reads it), ``actor_ref_root_orientation`` (then the actor
-    reads it too, see ``TransformsConfig.ref_root_orientation``) and ``privileged`` (then the critic
-    reads it).
-    ``action_spec`` gives the action dim (last axis). ``sizes`` override ``config`` fields.
-
-    The actor writes ``loc``, ``scale``, ``action`` and ``action_log_prob`` (plus h_t, u_t and the
-    attention weights if ``write_embeddings``); its default interaction type is deterministic (the
-    mean), and collectors switch it to random. The critic writes ``state_value``.
-    """
-    cfg = (config or ModelConfig()).replace(**sizes)
+) -> ProbabilisticActor:
+    """The actor for the observation keys of ``rgmt.keys`` that ``obs_spec`` holds:
+    ``proprio_history [.., K+1, 93]``, ``command_window [.., 2L+1, 38]``, ``actor_proprio`` and, where
+    the spec has them, ``command_window_mask`` and ``actor_ref_root_orientation`` (then it reads them).
+    It writes ``loc``, ``scale``, ``action`` and ``action_log_prob``; its default interaction type is
+    deterministic (the mean), and collectors switch it to random."""
+    cfg = config or ModelConfig()
     history_len, obs_dim = _trailing(obs_spec, K.PROPRIO_HISTORY, 2)
     window_len, cmd_dim = _trailing(obs_spec, K.COMMAND_WINDOW, 2)
     action_dim = int(action_spec.shape[-1])
@@ -297,13 +288,32 @@ def make_actor_critic(
     )
     actor.rgmt_variant = (history_encoder, command_encoder)
     actor.rgmt_config = cfg
+    return actor
 
+
+def make_critic(obs_spec, config: ModelConfig | None = None) -> ValueOperator:
+    """V(s_t) from ``proprio`` and ``command`` (clean) and, where ``obs_spec`` has it, ``privileged``;
+    writes ``state_value``."""
+    cfg = config or ModelConfig()
     critic_dims = [(K.PROPRIO, int(obs_spec[K.PROPRIO].shape[-1])), (K.COMMAND, int(obs_spec[K.COMMAND].shape[-1]))]
-    if K.PRIVILEGED in spec_keys:
+    if K.PRIVILEGED in set(obs_spec.keys(include_nested=True)):
         critic_dims.append((K.PRIVILEGED, int(obs_spec[K.PRIVILEGED].shape[-1])))
     critic_net = CriticNet(critic_dims, cfg)
-    critic = ValueOperator(critic_net, in_keys=critic_net.in_keys, out_keys=[K.STATE_VALUE])
-    return actor, critic
+    return ValueOperator(critic_net, in_keys=critic_net.in_keys, out_keys=[K.STATE_VALUE])
+
+
+def make_actor_critic(
+    obs_spec,
+    action_spec,
+    history_encoder: str = "causal_transformer",
+    command_encoder: str = "cross_attention",
+    config: ModelConfig | None = None,
+    **sizes,
+) -> tuple[ProbabilisticActor, ValueOperator]:
+    """``(make_actor(...), make_critic(...))`` for one observation spec (an env's, which holds the
+    inputs of both); ``sizes`` override ``config`` fields."""
+    cfg = (config or ModelConfig()).replace(**sizes)
+    return make_actor(obs_spec, action_spec, history_encoder, command_encoder, cfg), make_critic(obs_spec, cfg)
 
 
 def actor_net(actor: nn.Module) -> TrackingActorNet:

@@ -28,7 +28,7 @@ from rgmt.training.checkpoint import file_sha256, load_checkpoint, training_cost
 
 # what makes two checkpoints the same policy: the network and what it observes
 SAME_SECTIONS = ("arch", "model", "transforms")
-KEPT_FROM_NEWEST = ("config", "iteration", "history", "world_size", "parameter_counts", "pretraining")
+KEPT_FROM_NEWEST = ("config", "iteration", "history", "world_size", "parameter_counts", "pretraining", "interface")
 NORM_BUFFERS = ("mean", "var", "count")
 
 

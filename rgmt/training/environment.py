@@ -55,3 +55,19 @@ def evaluation_env_config(env_config: G1TrackingEnvConfig) -> G1TrackingEnvConfi
     t.anchor_height_threshold = t.orientation_threshold = t.end_effector_height_threshold = float("inf")
     t.episode_length_s = 1e9
     return cfg
+
+
+def policy_env(policy, library: MotionLibrary, num_envs: int = 1, device: str = "cpu", seed: int = 0,
+               nominal: bool = True) -> TransformedEnv:
+    """The env and transforms that make a loaded policy's inputs (:func:`rgmt.load_policy`), from
+    the config the policy was trained with: ``nominal`` (default) is the evaluation protocol (no
+    start noise, randomisation, latency or terminations; observation noise as trained), else the
+    training env itself. ``policy(td)`` then acts on what ``env.reset()`` / ``env.step`` return."""
+    from rgmt.training.config import TrainConfig
+
+    cfg = TrainConfig.from_dict(policy.config)
+    env_cfg, tcfg = cfg.env, copy.deepcopy(cfg.transforms)
+    tcfg.root_only = False  # the usual TorchRL layout: every output at the root and in "next"
+    if nominal:
+        env_cfg, tcfg = evaluation_env_config(env_cfg), nominal_transforms_config(tcfg)
+    return make_env(library, num_envs, env_cfg, tcfg, device=device, seed=seed)

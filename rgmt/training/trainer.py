@@ -32,6 +32,7 @@ from rgmt.errors import FlagValueError, require_file
 from rgmt.modules import make_actor_critic, parameter_counts, update_normalizers
 from rgmt.motion.preprocess import check_motion_sources
 from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
+from rgmt.policy import policy_interface
 from rgmt.training.checkpoint import load_checkpoint, pretraining_record, rng_state, save_checkpoint, set_rng_state
 from rgmt.training.config import TrainConfig, apply_resume_overrides
 from rgmt.training.distributed import StopRequest
@@ -188,6 +189,9 @@ class Trainer:
             "parameter_counts": parameter_counts(self.actor, self.critic),
             "world_size": self.dist.world_size,
             "pretraining": self.pretraining,
+            # what rgmt.load_policy rebuilds the actor from without an env
+            "interface": policy_interface(self.actor, self.env.observation_spec, self.base_env.step_dt,
+                                          self.base_env.action_scale.tolist(), self.base_env.default_joint_pos.tolist()),
         }
 
     def _load_state(self, ckpt: dict) -> None:
