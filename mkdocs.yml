@@ -78,6 +78,7 @@ nav:
       - Walking across people (LAFAN1): results/walking-corpus.md
       - Released trackers (TWIST2): results/peers.md
       - Robustness, noise sweeps and attention: results/robustness.md
+      - DDS parity: results/dds-parity.md
       - Tables (b) and (c) at CPU scale: results/ablations.md
       - Benchmarks: results/benchmarks.md
   - API reference:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -66,6 +67,10 @@ def env_latency(onnx: str, library, segment_s: float) -> dict[str, list[dict]]:
     return out
 
 
+def _mm(value, unit=" mm", digits=1) -> str:
+    return f"{value:.{digits}f}{unit}" if _finite(value) else "-"
+
+
 def summarise(rows: list[dict]) -> dict:
     ok = [r for r in rows if "error" not in r["dds"]]
     agree = [r for r in ok if r["dds"]["success"] == r["dds"]["in_process"]["success"]]
@@ -75,8 +80,14 @@ def summarise(rows: list[dict]) -> dict:
         "segments": len(rows), "ran": len(ok), "agree_on_success": len(agree),
         "dds_success": mean([float(r["dds"]["success"]) for r in ok]),
         "in_process_success": mean([float(r["dds"]["in_process"]["success"]) for r in ok]),
-        "dds_mpjpe_mm": mean([r["dds"]["mpjpe_mm"] for r in ok]),
-        "in_process_mpjpe_mm": mean([r["dds"]["in_process"]["mpjpe_mm"] for r in ok]),
+        # E_MPJPE over the frames each run tracked (none where the robot fell at once): both ways
+        # on the segments where both have one
+        "dds_mpjpe_mm": mean([r["dds"]["mpjpe_mm"] for r in ok if _both(r)]),
+        "in_process_mpjpe_mm": mean([r["dds"]["in_process"]["mpjpe_mm"] for r in ok if _both(r)]),
+        "mpjpe_segments": sum(1 for r in ok if _both(r)),
+        "both_completed": {"segments": len(done := [r for r in ok if r["dds"]["success"] and r["dds"]["in_process"]["success"]]),
+                           "dds_mpjpe_mm": mean([r["dds"]["mpjpe_mm"] for r in done]),
+                           "in_process_mpjpe_mm": mean([r["dds"]["in_process"]["mpjpe_mm"] for r in done])},
         "latency_p99_ms": {"median": statistics.median(p99) if p99 else None, "max": max(p99) if p99 else None},
         "differ": [{"segment": r["segment"], "dds": r["dds"]["success"], "in_process": r["dds"]["in_process"]["success"],
                     "dds_fell_at_step": r["dds"]["details"]["fell_at_step"],
@@ -86,11 +97,21 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
+def _finite(value) -> bool:
+    return value is not None and math.isfinite(value)
+
+
+def _both(row: dict) -> bool:
+    return _finite(row["dds"]["mpjpe_mm"]) and _finite(row["dds"]["in_process"]["mpjpe_mm"])
+
+
 def table(summary: dict, rows: list[dict], levels: bool) -> str:
     s = summary
     lines = [f"| | over DDS | in process |", "| --- | --- | --- |",
              f"| success ({s['ran']} segments) | {100 * s['dds_success']:.1f} % | {100 * s['in_process_success']:.1f} % |",
-             f"| E_MPJPE | {s['dds_mpjpe_mm']:.1f} mm | {s['in_process_mpjpe_mm']:.1f} mm |",
+             f"| E_MPJPE ({s['mpjpe_segments']} segments with frames both ways) | {s['dds_mpjpe_mm']:.1f} mm | {s['in_process_mpjpe_mm']:.1f} mm |",
+             f"| E_MPJPE ({s['both_completed']['segments']} segments both completed) | {s['both_completed']['dds_mpjpe_mm']:.1f} mm | "
+             f"{s['both_completed']['in_process_mpjpe_mm']:.1f} mm |",
              "", f"Agree on success: {s['agree_on_success']} of {s['ran']}; sensor-to-command latency p99: median "
              f"{s['latency_p99_ms']['median']} ms, worst {s['latency_p99_ms']['max']} ms over the segments.", ""]
     if s["differ"]:
@@ -100,7 +121,7 @@ def table(summary: dict, rows: list[dict], levels: bool) -> str:
         lines += [head, "| --- " * (head.count("|") - 1) + "|"]
         for d in s["differ"]:
             row = (f"| {d['segment']} | {'done' if d['dds'] else 'fell'} | {'done' if d['in_process'] else 'fell'} | "
-                   f"{d['dds_fell_at_step']} | {d['latency_p99_ms']:.2f} |")
+                   f"{d['dds_fell_at_step']} | {_mm(d['latency_p99_ms'], '', 2)} |")
             if levels:
                 row += " " + " / ".join("done" if v else "fell" for v in (d["env_latency"] or {}).values()) + " |"
             lines.append(row)
@@ -126,7 +147,15 @@ def main(argv=None) -> int:
     library = make_library(args.motions, "cpu")
     segs = plan_segments(library, args.segment_s)
     segs = segs[: args.max_segments] if args.max_segments else segs
-    levels = env_latency(args.onnx, library, args.segment_s) if args.env_latency else None
+    levels = None
+    if args.env_latency:  # kept: a rerun that adds segments does not evaluate them again
+        cached = out / "env_latency.json"
+        if cached.is_file():
+            levels = json.loads(cached.read_text())
+        else:
+            levels = env_latency(args.onnx, library, args.segment_s)
+            out.mkdir(parents=True, exist_ok=True)
+            cached.write_text(json.dumps(levels))
     rows = []
     for i, seg in enumerate(segs):
         name = f"{library.clip_names[seg.clip]}_{seg.start}"
@@ -145,9 +174,9 @@ def main(argv=None) -> int:
         if "error" in dds:
             print(f"[{i + 1}/{len(segs)}] {name}: sim2sim failed (rc {dds['rc']}): {dds['error'][-300:]}", flush=True)
         else:
-            print(f"[{i + 1}/{len(segs)}] {name}: DDS {'done' if dds['success'] else 'fell'} {dds['mpjpe_mm']:.1f} mm, in process "
-                  f"{'done' if dds['in_process']['success'] else 'fell'} {dds['in_process']['mpjpe_mm']:.1f} mm, "
-                  f"p99 {dds['latency_ms']['p99']:.2f} ms", flush=True)
+            print(f"[{i + 1}/{len(segs)}] {name}: DDS {'done' if dds['success'] else 'fell'} {_mm(dds['mpjpe_mm'])}, in process "
+                  f"{'done' if dds['in_process']['success'] else 'fell'} {_mm(dds['in_process']['mpjpe_mm'])}, "
+                  f"p99 {_mm(dds['latency_ms']['p99'], ' ms', 2)}", flush=True)
     summary = summarise(rows)
     (out / "parity.json").write_text(json.dumps({"summary": summary, "rows": rows, "onnx": args.onnx, "motions": args.motions,
                                                  "segment_s": args.segment_s, "realtime": args.realtime}, indent=2))
