@@ -79,6 +79,7 @@ nav:
       - Released trackers (TWIST2): results/peers.md
       - Robustness, noise sweeps and attention: results/robustness.md
       - DDS parity: results/dds-parity.md
+      - The general tracker's run: results/general-tracker.md
       - Tables (b) and (c) at CPU scale: results/ablations.md
       - Benchmarks: results/benchmarks.md
   - API reference:

@@ -147,9 +147,9 @@ def check_protocol(path: Path, current: dict, has_rows: bool, trained_command_no
     if "commands" not in saved and trained_command_noise == 0.0:
         saved["commands"] = CLEAN
         path.write_text(json.dumps(saved, indent=2))
-    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation", "commands") if saved.get(k) != current[k]]
+    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation", "commands", "test") if saved.get(k) != current.get(k)]
     if differ:
-        detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current[k]!r}" for k in differ if k != "clips")
+        detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current.get(k)!r}" for k in differ if k != "clips")
         if "clips" in differ:
             a, b = set(saved.get("clips") or {}), set(current["clips"])
             detail = "; ".join(x for x in (f"clips only in the saved curve: {sorted(a - b)}" if a - b else "",

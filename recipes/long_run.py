@@ -20,7 +20,9 @@ back so the curves go on rather than start again), else starts the run with the 
 Flags after ``--`` go to the recipe: on a resume only those a resume accepts
 (``rgmt.training.config.RESUMABLE_FIELDS``: threads, logging, ``--run.stop_at``).
 ``validate`` runs ``benchmarks/validation_curve.py`` for every set of the plan on every kept
-checkpoint at multiples of its ``every`` that the curve does not have yet.
+checkpoint at multiples of its ``every`` that the curve does not have yet; a set with
+``"suite": true`` runs ``recipes/robustness.py --quick`` (the perturbation suite at its deploy
+levels, one seed) on every ``every``-th checkpoint instead.
 """
 
 from __future__ import annotations
@@ -157,6 +159,8 @@ def validation_argv(entry: dict, run: Path, every: int) -> list[str]:
             "--out", str(run / "validation" / entry["name"])]
     if entry.get("get_up"):
         argv.append("--get-up")
+    if entry.get("perturb"):
+        argv += ["--perturb", entry["perturb"]]
     for peer in entry.get("peers", []):
         argv += ["--peer", peer]
     for name, path in entry.get("baselines", {}).items():
@@ -164,11 +168,33 @@ def validation_argv(entry: dict, run: Path, every: int) -> list[str]:
     return argv
 
 
+def suite_argvs(entry: dict, run: Path) -> list[list[str]]:
+    """``recipes/robustness.py --quick`` (every family at its deploy level, one seed) on each kept
+    checkpoint at multiples of the entry's ``every`` that has no result yet."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from validation_curve import checkpoints
+
+    out = []
+    for it, path in checkpoints(run, int(entry["every"])):
+        dst = run / "validation" / entry["name"] / f"iter_{it:06d}"
+        if not (dst / "robustness.json").is_file():
+            out.append([sys.executable, str(ROOT / "recipes" / "robustness.py"), "--checkpoint", str(path), "--motions",
+                        *entry["motions"], "--quick", *entry.get("args", []), "--out", str(dst)])
+    return out
+
+
 def cmd_validate(args, plan, folder, run) -> int:
     restore_records(folder, run)
     every = int(plan["validation"].get("every", 500))
     for entry in plan["validation"]["sets"]:
         if args.only and entry["name"] not in args.only:
+            continue
+        if entry.get("suite"):
+            for argv in suite_argvs(entry, run):
+                print(f"--- {entry['name']}: {' '.join(argv)}", flush=True)
+                rc = subprocess.call(argv, cwd=ROOT)
+                if rc:
+                    return rc
             continue
         argv = validation_argv(entry, run, every)
         print(f"--- {entry['name']}: {' '.join(argv)}", flush=True)
@@ -209,6 +235,13 @@ def cmd_save(args, plan, folder, run) -> int:
               "saved": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
     (folder / STATE).write_text(json.dumps(state, indent=2) + "\n")
     kept = []
+    for result in sorted((run / "validation").glob("*/iter_*/robustness.json")):  # the suite's rows
+        dst = folder / "validation" / result.parent.parent.name / result.parent.name
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in ("robustness.json", "table.txt"):
+            if (result.parent / name).is_file():
+                shutil.copy2(result.parent / name, dst / name)
+        kept.append(f"{result.parent.parent.name}/{result.parent.name}")
     for curve in sorted((run / "validation").glob("*/curve.csv")):
         dst = folder / "validation" / curve.parent.name
         dst.mkdir(parents=True, exist_ok=True)
@@ -305,4 +338,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from rgmt.errors import run_main
+
+    sys.exit(run_main(main))  # a user's mistake: one line, status 2

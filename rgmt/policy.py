@@ -32,7 +32,8 @@ from rgmt.checkpoint_io import load_checkpoint
 from rgmt.errors import CheckpointError, brief
 from rgmt.robot import g1
 
-__all__ = ["INTERFACE_VERSION", "load_policy", "load_policy_and_checkpoint", "policy_interface", "interface_spec", "build_policy"]
+__all__ = ["INTERFACE_VERSION", "load_policy", "load_policy_and_checkpoint", "policy_from_checkpoint", "policy_interface",
+           "interface_spec", "build_policy"]
 
 INTERFACE_VERSION = 1
 _warned_legacy = False
@@ -150,6 +151,12 @@ def load_policy_and_checkpoint(path: str | Path, device: str | torch.device = "c
     """:func:`load_policy` and the checkpoint dict it read (its iteration, provenance...)."""
     path = Path(path)
     ckpt = load_checkpoint(path, map_location=device, require=("config", "actor"))
+    return policy_from_checkpoint(path, ckpt, device), ckpt
+
+
+def policy_from_checkpoint(path: str | Path, ckpt: dict, device: str | torch.device = "cpu") -> nn.Module:
+    """:func:`load_policy` on a checkpoint dict already read from ``path`` (named in errors)."""
+    path = Path(path)
     interface = ckpt.get("interface") or _legacy_interface(path, ckpt, device)
     if int(interface.get("version", 0)) > INTERFACE_VERSION:
         raise CheckpointError(path, f"its policy interface is version {interface['version']}; this rgmt reads up to "
@@ -168,4 +175,4 @@ def load_policy_and_checkpoint(path: str | Path, device: str | torch.device = "c
     actor.interface = interface
     actor.config = ckpt["config"]
     actor.source = str(path)
-    return actor, ckpt
+    return actor

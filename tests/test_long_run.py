@@ -84,4 +84,21 @@ def test_the_general_trackers_plan_is_a_valid_recipe_command(long_run):
     cfg, _ = parse_config(plan["start"], TrainConfig())
     assert cfg.env.fall_recovery.probability == 0.15 and cfg.env.domain_randomization.enabled
     assert cfg.env.physics_delay_steps == (0, 4) and cfg.env.domain_randomization.armature_scale == (0.0, 1.5)
-    assert {s["name"] for s in plan["validation"]["sets"]} == {"walk", "other", "get_up"}
+    assert {s["name"] for s in plan["validation"]["sets"]} == {"walk", "other", "get_up", "walk_latency_10ms", "suite"}
+
+
+def test_the_suite_runs_once_per_checkpoint_it_has_no_result_for(long_run, smoke_checkpoint, tmp_path):
+    run = smoke_checkpoint.parent.parent  # iter_000001.pt, iter_000002.pt
+    entry = {"name": "suite", "motions": ["m.csv"], "every": 1, "suite": True, "args": ["--peer", "twist2"]}
+    argvs = long_run.suite_argvs(entry, run)
+    assert [a[a.index("--checkpoint") + 1].rsplit("/", 1)[-1] for a in argvs] == ["iter_000001.pt", "iter_000002.pt"]
+    assert all("--quick" in a and a[a.index("--peer") + 1] == "twist2" for a in argvs)
+    done = run / "validation" / "suite" / "iter_000001"
+    done.mkdir(parents=True)
+    (done / "robustness.json").write_text("{}")
+    try:
+        assert len(long_run.suite_argvs(entry, run)) == 1
+    finally:
+        import shutil
+
+        shutil.rmtree(run / "validation")

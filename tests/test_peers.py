@@ -360,7 +360,8 @@ def test_evaluator_peer_row_has_every_metric(twist2, tmp_path):
     assert [x["level"] for x in rows] == ["clip", "clip", "subset", "subset", "all"]
     assert all(x[k] not in ("", "nan") for x in rows for k in METRICS)
     text = table_a({"zero-residual": zero, "twist2": r})
-    assert text.splitlines()[-1].startswith("twist2") and text.count("±") == 6
+    assert text.splitlines()[-2].startswith("twist2") and text.count("±") == 6
+    assert text.splitlines()[-1].startswith("n = ")
 
 
 def test_noise_sweep_carries_a_peer_curve(twist2):

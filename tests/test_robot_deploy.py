@@ -39,6 +39,36 @@ dds = pytest.mark.skipif(not HAVE_SDK, reason="Unitree SDK bindings not installe
 
 
 @pytest.fixture(scope="module")
+def realtime() -> int:
+    """SCHED_FIFO priority for the timed DDS runs where the machine grants it (root), else 0. The
+    limits below are the loop's own (a command within milliseconds, damping within 80-350 ms); a
+    training run beside the suite must not decide them, and under SCHED_FIFO it does not."""
+    from rgmt.deploy.unitree import realtime_available
+
+    return 10 if realtime_available(10) else 0
+
+
+@pytest.fixture()
+def cpu_hog():
+    """One busy process per core at normal priority for the length of a test: a training run."""
+    import multiprocessing as mp
+
+    procs = [mp.get_context("spawn").Process(target=_spin, daemon=True) for _ in range(os.cpu_count() or 1)]
+    for p in procs:
+        p.start()
+    yield procs
+    for p in procs:
+        p.terminate()
+        p.join(5)
+
+
+def _spin() -> None:
+    x = 0
+    while True:
+        x = (x * 1103515245 + 12345) % 2147483648
+
+
+@pytest.fixture(scope="module")
 def bundle(smoke_checkpoint, tmp_path_factory):
     from rgmt.evaluation import load_checkpoint_policy
     from rgmt.modules.export import export_policy_bundle
@@ -325,7 +355,7 @@ def test_no_robot_answering_is_a_clear_error(bundle):
 
 
 @dds
-def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
+def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path, realtime):
     from rgmt.deploy.sim2sim import run_over_dds
     from rgmt.deploy.sim_robot import analyze
 
@@ -336,7 +366,7 @@ def test_sim2sim_over_dds_tracks_and_measures_latency(bundle, tmp_path):
 
     robot_cpus, controller_cpus = resolve_cpus("auto", "auto")  # as recipes/sim2sim.py runs them
     pin = lambda cpus: ["--cpus", cpus] if cpus else []  # noqa: E731
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5, robot_args=pin(robot_cpus),
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.0, ramp_s=0.5, robot_args=pin(robot_cpus), realtime=realtime,
                        controller_args=["--max-tilt", "180", "--joint-limit-margin", "3.0", *pin(controller_cpus)])
     report = run["controller"]
     assert run["controller_rc"] == 0 and report is not None, run["controller_stderr"]
@@ -420,17 +450,32 @@ GANTRY = ["--gantry-s", "1000"]  # the simulated robot hangs in its gantry: noth
 
 @dds
 @pytest.mark.parametrize("fault", list(FAULTS))
-def test_fault_injection_reaches_damping_in_time(bundle, tmp_path, fault):
+def test_fault_injection_reaches_damping_in_time(bundle, tmp_path, fault, realtime):
     """Faults injected by the simulated robot 0.6 s after the first command (during a long ramp, the
     robot in its gantry): the first damping is for that fault and reaches the robot in time."""
+    _fault_reaches_damping(bundle, tmp_path, fault, realtime)
+
+
+@dds
+def test_the_timed_checks_hold_beside_a_cpu_bound_process(bundle, tmp_path, realtime, cpu_hog):
+    """Every core busy at normal priority (as when a training run shares the machine): a fault
+    still reaches damping within its limit, and a command within milliseconds."""
+    if not realtime:
+        pytest.skip("this machine grants no SCHED_FIFO: under load the loop's timing is the machine's")
+    # start-up (imports, DDS discovery) is not timed and is slow on busy cores: a longer run
+    _fault_reaches_damping(bundle, tmp_path / "nan", "nan", realtime, seconds=6.0)
+    _fault_reaches_damping(bundle, tmp_path / "button", "button", realtime, seconds=6.0)
+
+
+def _fault_reaches_damping(bundle, tmp_path, fault, realtime, seconds=1.5):
     from rgmt.deploy.sim2sim import run_over_dds
     from rgmt.deploy.sim_robot import time_to_damping
 
     onnx, ref_path = bundle
     kind, _, arg = fault.partition(":")
     reason, limit_ms, extra = FAULTS[fault]
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=1.5, ramp_s=10.0, faults=[f"{kind}@0.6" + (f":{arg}" if arg else "")],
-                       controller_args=extra, robot_args=GANTRY)
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=seconds, ramp_s=10.0, faults=[f"{kind}@0.6" + (f":{arg}" if arg else "")],
+                       controller_args=extra, robot_args=GANTRY, realtime=realtime)
     report = run["controller"]
     assert report is not None, run["controller_stderr"]
     damping = [e for e in report["safety_events"] if e["mode_to"] == "damping"]
@@ -440,11 +485,12 @@ def test_fault_injection_reaches_damping_in_time(bundle, tmp_path, fault):
 
 
 @dds
-def test_ctrl_c_ends_in_damping_at_the_robot(bundle, tmp_path):
+def test_ctrl_c_ends_in_damping_at_the_robot(bundle, tmp_path, realtime):
     from rgmt.deploy.sim2sim import run_over_dds
 
     onnx, ref_path = bundle
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=20.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(1.0, signal.SIGINT))
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=20.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(1.0, signal.SIGINT),
+                       realtime=realtime)
     report = run["controller"]
     assert report is not None and "interrupted" in report["exit_reason"], run["controller_stderr"]
     assert [e["reason"] for e in report["safety_events"]] == ["state received", "exit"]
@@ -455,11 +501,12 @@ def test_ctrl_c_ends_in_damping_at_the_robot(bundle, tmp_path):
 
 
 @dds
-def test_sigusr1_is_an_operator_stop(bundle, tmp_path):
+def test_sigusr1_is_an_operator_stop(bundle, tmp_path, realtime):
     from rgmt.deploy.sim2sim import run_over_dds
 
     onnx, ref_path = bundle
-    run = run_over_dds(onnx, ref_path, tmp_path, seconds=3.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(0.5, signal.SIGUSR1))
+    run = run_over_dds(onnx, ref_path, tmp_path, seconds=3.0, ramp_s=10.0, robot_args=GANTRY, controller_signal=(0.5, signal.SIGUSR1),
+                       realtime=realtime)
     report = run["controller"]
     assert report is not None, run["controller_stderr"]
     assert [e["reason"] for e in report["safety_events"]] == ["state received", "operator_stop"]

@@ -67,12 +67,14 @@ def _wait_line(path: Path, text: str, timeout_s: float) -> bool:
 
 def run_over_dds(onnx, reference, out, interface: str = "lo", seconds: float = 10.0, ramp_s: float = 1.0,
                  faults=(), controller_args=(), robot_args=(), controller_start_delay_s: float = 0.0,
-                 controller_signal: tuple[float, int] | None = None, timeout_s: float = 120.0) -> dict:
+                 controller_signal: tuple[float, int] | None = None, timeout_s: float = 120.0, realtime: int = 0) -> dict:
     """Both processes for ``seconds`` of controller time (ramp included); files go to ``out``.
 
     ``faults``: :class:`rgmt.deploy.sim_robot.Fault` strings (``"stop@2"``); ``controller_signal``
     ``(after_s, signum)`` sends a signal to the controller that long after the robot received its
-    first command (Ctrl-C tests).
+    first command (Ctrl-C tests). ``realtime`` runs both under ``SCHED_FIFO`` at that priority
+    (root; :func:`rgmt.deploy.unitree.realtime_available`): their timing then holds beside a
+    CPU-bound process.
     Returns ``{"controller": report, "robot": summary, "robot_log": path, "controller_rc": rc}``.
     """
     out = Path(out)
@@ -82,14 +84,15 @@ def run_over_dds(onnx, reference, out, interface: str = "lo", seconds: float = 1
         f.unlink(missing_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     robot_seconds = seconds + 8.0 + controller_start_delay_s  # controller start-up (imports, DDS discovery) + margin
+    rt = ["--realtime", str(int(realtime))] if realtime else []
     robot_cmd = [sys.executable, "-m", "rgmt.deploy.sim_robot", "--interface", interface, "--seconds", str(robot_seconds),
-                 "--log", str(robot_log), *robot_args]
+                 "--log", str(robot_log), *rt, *robot_args]
     if reference is not None:
         robot_cmd += ["--start", str(reference)]
     for f in faults:
         robot_cmd += ["--fault", str(f)]
     ctl_cmd = [sys.executable, "-m", "rgmt.deploy.controller", "--onnx", str(onnx), "--interface", interface,
-               "--seconds", str(seconds), "--ramp", str(ramp_s), "--log", str(ctl_log), "--quiet", *controller_args]
+               "--seconds", str(seconds), "--ramp", str(ramp_s), "--log", str(ctl_log), "--quiet", *rt, *controller_args]
     if reference is not None and "--teleop-port" not in controller_args:
         ctl_cmd += ["--reference", str(reference)]
     with dds_lock(interface):

@@ -92,6 +92,19 @@ def set_realtime(priority: int) -> str:
     return f"SCHED_FIFO priority {priority}"
 
 
+def realtime_available(priority: int = 10) -> bool:
+    """Whether this machine lets a process run under ``SCHED_FIFO`` at ``priority`` (tried in a
+    child process, so this one's scheduling stays as it is)."""
+    import subprocess
+    import sys
+
+    code = f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param({int(priority)}))"
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
 def pin_cpus(cpus: str | None) -> str:
     """Pin the calling thread, and the threads it starts afterwards, to the CPUs in ``cpus``
     (``"1"``, ``"2,3"``, ``"0-3"``; None or "" leaves them alone). Linux affinity is per thread:

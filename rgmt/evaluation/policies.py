@@ -109,16 +109,20 @@ def load_checkpoint_policy(path: str | Path, device: str | torch.device = "cpu",
     (:func:`check_policy_fits`). A file that is not an rgmt checkpoint, or whose weights do not fit
     the network its config describes, raises :class:`~rgmt.errors.CheckpointError`.
     """
-    from rgmt.policy import load_policy_and_checkpoint
+    from rgmt.checkpoint_io import load_checkpoint
+    from rgmt.policy import policy_from_checkpoint
     from rgmt.training.config import TrainConfig
 
-    actor, ckpt = load_policy_and_checkpoint(path, device)
+    ckpt = load_checkpoint(path, map_location=device, require=("config", "actor"))
     try:
         cfg = TrainConfig.from_dict(ckpt["config"])
     except (TypeError, KeyError, AttributeError) as err:  # a config of another rgmt version or program
         raise CheckpointError(path, f"its config is not one this rgmt reads ({brief(err)})") from err
-    if library is not None:
-        check_policy_fits(path, library, float(actor.interface["control_dt"]), int(actor.interface["action"]["dim"]))
+    if library is not None:  # before anything is built: the message names the policy and the motions
+        face = ckpt.get("interface") or {}
+        check_policy_fits(path, library, float(face.get("control_dt", g1.PHYSICS_DT * cfg.env.decimation)),
+                          int(face.get("action", {}).get("dim", g1.NUM_JOINTS)))
+    actor = policy_from_checkpoint(path, ckpt, device)
     averaged = ckpt.get("averaged") or (ckpt.get("release") or {}).get("averaged") or {}
     return LoadedPolicy(actor, cfg, int(ckpt.get("iteration", -1)), str(path), tuple(averaged.get("iterations", ())))
 

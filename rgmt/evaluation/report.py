@@ -24,7 +24,16 @@ class EvaluationFileError(FileError, ValueError):
 
 CSV_FIELDS = ("policy", "level", "name", "subset", "clips", "segments", "seeds", "frames") + tuple(
     x for m in METRICS for x in (m, m + "_std")
-)
+) + ("n",) + tuple(f"{m}_ci95_{end}" for m in ("success", "survival", "mpjpe_mm") for end in ("lo", "hi"))
+
+
+def _flat(m: Mapping) -> dict:
+    """An aggregate with its ``*_ci95`` pairs as ``*_ci95_lo`` / ``*_ci95_hi`` columns."""
+    out = dict(m)
+    for k, v in m.items():
+        if k.endswith("_ci95") and isinstance(v, (list, tuple)) and len(v) == 2:
+            out[k + "_lo"], out[k + "_hi"] = v
+    return out
 
 
 def _num(x: float, fmt: str) -> str:
@@ -33,9 +42,10 @@ def _num(x: float, fmt: str) -> str:
 
 def result_rows(policy: str, result: EvaluationResult) -> list[dict]:
     """Flat rows (per clip, per subset, all) for CSV files and dataframes."""
-    rows = [dict(policy=policy, level="clip", name=c["clip"], **{k: c.get(k) for k in CSV_FIELDS[3:] if k in c}) for c in result.per_clip]
-    rows += [dict(policy=policy, level="subset", name=s, subset=s, **v) for s, v in result.subsets.items()]
-    rows.append(dict(policy=policy, level="all", name="all", **result.aggregate))
+    rows = [dict(policy=policy, level="clip", name=c["clip"], **{k: v for k, v in _flat(c).items() if k in CSV_FIELDS[3:]})
+            for c in result.per_clip]
+    rows += [dict(policy=policy, level="subset", name=s, subset=s, **_flat(v)) for s, v in result.subsets.items()]
+    rows.append(dict(policy=policy, level="all", name="all", **_flat(result.aggregate)))
     return rows
 
 
@@ -55,20 +65,33 @@ def write_metrics(out_dir: str | Path, results: Mapping[str, EvaluationResult], 
     return js, cs
 
 
+def interval(m: Mapping, key: str = "success", scale: float = 100.0, fmt: str = ".0f") -> str:
+    """``[lo-hi]`` of an aggregate's 95 % interval on ``key`` ("" where it has none)."""
+    ci = m.get(key + "_ci95")
+    if not ci or any(v is None or math.isnan(v) for v in ci):
+        return ""
+    return f"[{format(scale * ci[0], fmt)}-{format(scale * ci[1], fmt)}]"
+
+
 def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None = None) -> str:
-    """The paper's Table (a) layout: methods × subsets, Succ. and E_MPJPE (mean ± std over seeds)."""
+    """The paper's Table (a) layout: methods × subsets, Succ. with its 95 % interval (Wilson, over
+    the n episodes) and E_MPJPE (mean ± std over seeds)."""
     first = next(iter(results.values()))
     names = subsets or ([*first.subsets, "all"] if first.subsets else ["all"])
     def cell(r: EvaluationResult, s: str) -> str:
         m = r.aggregate if s == "all" or not r.subsets else r.subsets.get(s)
         if m is None:
-            return f"{'-':>8} {'-':>15}"
-        return f"{_num(100 * m['success'], '.1f') + '%':>8} {_num(m['mpjpe_mm'], '.2f') + ' ± ' + _num(m['mpjpe_mm_std'], '.2f'):>15}"
+            return f"{'-':>8} {'-':>9} {'-':>15}"
+        return (f"{_num(100 * m['success'], '.1f') + '%':>8} {interval(m):>9} "
+                f"{_num(m['mpjpe_mm'], '.2f') + ' ± ' + _num(m['mpjpe_mm_std'], '.2f'):>15}")
     width = max(12, *(len(n) for n in results))
-    head1 = f"{'':<{width}} " + " ".join(f"{s[:24]:^24}" for s in names)
-    head2 = f"{'method':<{width}} " + " ".join(f"{'Succ.':>8} {'E_MPJPE (mm)':>15}" for _ in names)
+    head1 = f"{'':<{width}} " + " ".join(f"{s[:34]:^34}" for s in names)
+    head2 = f"{'method':<{width}} " + " ".join(f"{'Succ.':>8} {'95 % CI':>9} {'E_MPJPE (mm)':>15}" for _ in names)
     lines = [head1, head2, "-" * len(head2)]
     lines += [f"{n:<{width}} " + " ".join(cell(r, s) for s in names) for n, r in results.items()]
+    n = first.aggregate.get("n")
+    if n:
+        lines.append(f"n = {n} episodes (segments x seeds) in 'all'; success interval: Wilson, 95 %")
     return "\n".join(lines)
 
 

@@ -35,6 +35,7 @@ from torchrl.envs.utils import step_mdp
 
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.evaluation import metrics
+from rgmt.evaluation.intervals import episode_intervals
 from rgmt.evaluation.policies import ZeroResidualPolicy
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
@@ -306,11 +307,13 @@ def summarise(episodes: list[dict], library: MotionLibrary, chosen: tuple[int, .
         entry = {"clip": names[c], "subset": subset_of[c], "source": library.clips[c].source_path,
                  "segments": len(rows) // len(seeds), "seeds": len(seeds), "frames": sum(e["frames"] for e in rows)}
         entry.update(_mean_std([per_clip_seed[c, s] for s in seeds]))
+        entry.update(episode_intervals(rows, errors=()))  # n and Wilson intervals (no bootstrap per clip)
         result.per_clip.append(entry)
 
     def group(clips: list[int]) -> dict:
         per_seed = [{k: float(np.nanmean([per_clip_seed[c, s][k] for c in clips])) for k in METRICS} for s in seeds]
-        return {"clips": len(clips), **_mean_std(per_seed)}
+        # n = segments x seeds and 95 % intervals on the pooled episodes (rgmt.evaluation.intervals)
+        return {"clips": len(clips), **_mean_std(per_seed), **episode_intervals([e for e in episodes if e["clip_index"] in clips])}
 
     result.aggregate = group(list(chosen))
     present = [subset_of[c] for c in chosen]
