@@ -5,6 +5,7 @@
     python recipes/long_run.py save pretrained/g1_general_lafan1/training         # the resume state into the folder
     python recipes/long_run.py status pretrained/g1_general_lafan1/training       # where it is, without running anything
     python recipes/long_run.py figure pretrained/g1_general_lafan1/training       # every validation curve in one PNG
+    python recipes/long_run.py amend pretrained/g1_general_lafan1/training --why "..." -- --env.reward.recovery_height_weight 1
 
 The folder holds ``plan.json`` (the recipe, the flags of the first start, the run folder, the
 validation sets) and, once saved, what a new machine needs to go on: ``resume.pt`` (the newest
@@ -22,7 +23,10 @@ Flags after ``--`` go to the recipe: on a resume only those a resume accepts
 ``validate`` runs ``benchmarks/validation_curve.py`` for every set of the plan on every kept
 checkpoint at multiples of its ``every`` that the curve does not have yet; a set with
 ``"suite": true`` runs ``recipes/robustness.py --quick`` (the perturbation suite at its deploy
-levels, one seed) on every ``every``-th checkpoint instead.
+levels, one seed) on every ``every``-th checkpoint instead. ``amend`` records a change of method
+in the plan (``amendments``: iteration, flags, why); every later ``run`` resumes with
+``--amend`` and those flags (``rgmt.training.config.AMENDABLE_FIELDS``), the checkpoint keeps
+the change with its iteration, and the figure marks it.
 """
 
 from __future__ import annotations
@@ -135,7 +139,14 @@ def command(plan: dict, folder: Path, run: Path, extra: list[str]) -> list[str]:
         return [*script, *plan["start"], "--run-dir", str(run), *extra]
     if source == folder / RESUME:  # the run reads it whole, history included, from the run folder
         source = run / "checkpoints" / "from_repository.pt"
-    return [*script, "--resume", str(source), "--run-dir", str(run), *resumable_flags(extra)]
+    return [*script, "--resume", str(source), "--run-dir", str(run), *amend_flags(plan), *resumable_flags(extra)]
+
+
+def amend_flags(plan: dict) -> list[str]:
+    """``--amend`` and every amendment's flags in order (a later one wins): each resume passes them
+    all, and a checkpoint that has them already records nothing new."""
+    flags = [f for a in plan.get("amendments", []) for f in a["flags"]]
+    return ["--amend", *flags] if flags else []
 
 
 def cmd_run(args, plan, folder, run) -> int:
@@ -254,6 +265,31 @@ def cmd_save(args, plan, folder, run) -> int:
     return 0
 
 
+def cmd_amend(args, plan, folder, run) -> int:
+    """Record a change of method in the plan (the flags after ``--``, why, from which iteration):
+    ``run`` resumes with them from then on (``--resume --amend``), and the figure marks the point."""
+    from rgmt.training.config import AMENDABLE_FIELDS, amendable
+
+    if not args.extra:
+        raise SystemExit("amend: give the flags after --, e.g. -- --env.reward.recovery_height_weight 1")
+    if not args.why:
+        raise SystemExit("amend: say why with --why (it goes on the record beside the flags)")
+    bad = [f for f in args.extra if f.startswith("--") and not amendable(f[2:])]
+    if bad:
+        raise SystemExit(f"amend: {', '.join(bad)} cannot change mid-run (may: {', '.join(AMENDABLE_FIELDS)}, env.reward.*, curriculum.*)")
+    source = resume_source(folder, run)
+    if source is None:
+        raise SystemExit(f"{run}: the run has not started; put the flags in the plan's start instead")
+    from rgmt.training.checkpoint import load_checkpoint
+
+    ckpt = committed_checkpoint(folder) if source == folder / RESUME else load_checkpoint(source)
+    entry = {"iteration": int(ckpt["iteration"]), "flags": list(args.extra), "why": args.why}
+    plan.setdefault("amendments", []).append(entry)
+    (folder / "plan.json").write_text(json.dumps(plan, indent=2) + "\n")
+    print(f"amendment from iteration {entry['iteration']}: {' '.join(entry['flags'])} (stop the run and `run` again to apply it)")
+    return 0
+
+
 def cmd_status(args, plan, folder, run) -> int:
     source = resume_source(folder, run)
     print(f"run folder: {run}")
@@ -280,6 +316,7 @@ def cmd_figure(args, plan, folder, run) -> int:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from validation_curve import read_curve
@@ -302,6 +339,11 @@ def cmd_figure(args, plan, folder, run) -> int:
             for i, (name, b) in enumerate(baselines.items()):
                 if key in b:
                     ax.axhline(100 * b[key], ls="--", lw=1, color=f"C{i + 1}", label=name)
+            its = [row["iteration"] for row in rows]
+            for a in plan.get("amendments", []):  # where the method changed
+                if its and its[0] <= a["iteration"]:
+                    at = float(np.interp(a["iteration"], its, [row[x] for row in rows]))
+                    ax.axvline((at - offset) * scale, color="0.4", ls=":", lw=1)
             ax.set_ylim(-2, 102)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(label)
@@ -322,18 +364,20 @@ def main(argv: list[str] | None = None) -> int:
     extra = argv[argv.index("--") + 1:] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("action", choices=("run", "validate", "save", "status", "figure"))
+    p.add_argument("action", choices=("run", "validate", "save", "status", "figure", "amend"))
     p.add_argument("folder", help="the run's folder in the repository (holds plan.json)")
     p.add_argument("--run-dir", default=None, help="the run folder (default: the plan's)")
     p.add_argument("--dry-run", action="store_true", help="run: print the command only")
     p.add_argument("--only", nargs="+", default=None, help="validate: these sets only")
     p.add_argument("--out", default=None, help="figure: the PNG (default: FOLDER/validation.png)")
+    p.add_argument("--why", default=None, help="amend: the reason, kept in plan.json beside the flags")
     args = p.parse_args(argv)
     args.extra = extra
     folder = Path(args.folder)
     plan = load_plan(folder)
     run = run_dir(plan, args.run_dir)
-    actions = {"run": cmd_run, "validate": cmd_validate, "save": cmd_save, "status": cmd_status, "figure": cmd_figure}
+    actions = {"run": cmd_run, "validate": cmd_validate, "save": cmd_save, "status": cmd_status, "figure": cmd_figure,
+               "amend": cmd_amend}
     return actions[args.action](args, plan, folder, run)
 
 

@@ -209,6 +209,32 @@ def test_recovered_env_rejoins_the_motion(stand_library):
     env.close()
 
 
+def test_recovery_shaping_is_paid_while_down_and_stops_once_up(stand_library):
+    """With the shaping weights on, a world still down is paid its height share and uprightness,
+    one put back on its feet is paid ~1 + 1 for the step it recovers in, then nothing; the reward
+    differs from the unshaped env's by exactly weight x term x dt."""
+    rewards, infos = [], []
+    for weight in (0.0, 1.5):
+        cfg = recovery_config()
+        cfg.reward.recovery_height_weight = cfg.reward.recovery_upright_weight = weight
+        env = G1TrackingEnv(stand_library, num_envs=2, config=cfg, seed=0)
+        env.reset()
+        ref = env._reference(env.clip, env.frame)
+        env.sim.set_state(torch.tensor([0]), torch.cat([ref["root_pos"], ref["root_quat"], ref["joint_pos"]], -1)[:1], torch.zeros(1, 35))
+        td = env.step(TensorDict({"action": torch.zeros(2, 29)}, batch_size=[2]))["next"]
+        second = env.step(td.set("action", torch.zeros(2, 29)))["next"]
+        rewards.append(td["reward"].squeeze(-1))
+        infos.append((td["info"], second["info"]))
+        env.close()
+    (first, second) = infos[1]
+    h, u = first["recovery_height"], first["recovery_upright"]
+    assert h[0].item() == pytest.approx(1.0, abs=0.02) and u[0].item() == pytest.approx(1.0, abs=0.02)  # on its feet
+    assert 0.0 < h[1].item() < 0.7  # world 1 lies on the floor
+    assert second["recovery_height"][0].item() == 0.0 and second["recovery_upright"][0].item() == 0.0  # up: no more shaping
+    assert torch.equal(infos[0][0]["recovery_height"], h)  # the terms are logged whatever the weight
+    assert torch.allclose(rewards[1] - rewards[0], 1.5 * (h + u) * 0.02, atol=1e-6)  # 50 Hz control
+
+
 def test_termination_functions():
     a = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 0.6]])
     r = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])

@@ -61,6 +61,27 @@ def test_start_resume_from_the_machine_then_from_the_repo(long_run, smoke_checkp
     assert (run / "validation" / "walk" / "curve.csv").read_text().endswith("1,32\n")
 
 
+def test_amend_records_a_change_of_method_that_every_later_resume_passes_on(long_run, smoke_checkpoint, tmp_path, capsys):
+    folder, run = tmp_path / "repo" / "training", tmp_path / "runs" / "r"
+    _plan(folder, run)
+    with pytest.raises(SystemExit, match="not started"):
+        long_run.main(["amend", str(folder), "--why", "x", "--", "--env.reward.recovery_height_weight", "1"])
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copy(smoke_checkpoint, run / "checkpoints" / "last.pt")
+    with pytest.raises(SystemExit, match="--why"):
+        long_run.main(["amend", str(folder), "--", "--env.reward.recovery_height_weight", "1"])
+    with pytest.raises(SystemExit, match="--run.num_envs cannot change"):
+        long_run.main(["amend", str(folder), "--why", "x", "--", "--run.num_envs", "8"])
+    assert long_run.main(["amend", str(folder), "--why", "get-up flat", "--", "--env.reward.recovery_height_weight", "1"]) == 0
+    assert long_run.main(["amend", str(folder), "--why", "more falls", "--", "--env.fall_recovery.probability", "0.3"]) == 0
+    plan = json.loads((folder / "plan.json").read_text())
+    assert [(a["iteration"], a["why"]) for a in plan["amendments"]] == [(2, "get-up flat"), (2, "more falls")]
+    capsys.readouterr()
+    assert long_run.main(["run", str(folder), "--dry-run", "--", "--run.torch_threads", "1"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.endswith("--amend --env.reward.recovery_height_weight 1 --env.fall_recovery.probability 0.3 --run.torch_threads 1")
+
+
 def test_save_refuses_a_resume_file_over_the_plans_limit(long_run, smoke_checkpoint, tmp_path):
     folder, run = tmp_path / "training", tmp_path / "run"
     plan = _plan(folder, run)

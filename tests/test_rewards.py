@@ -87,3 +87,27 @@ def test_combine_weights_and_dt():
     assert rew.combine(terms, cfg, 0.02).item() == pytest.approx((1.0 - 0.1 * 2.0) * 0.02)
     cfg.scale_by_dt = False
     assert rew.combine(terms, cfg, 0.02).item() == pytest.approx(0.8)
+
+
+def test_recovery_shaping_pays_height_and_uprightness_only_in_the_window():
+    x = torch.tensor([1.0, 0.0, 0.0])
+    upright = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    lying = quat_from_axis_angle(x.expand(1, 3), torch.tensor([math.pi / 2]))
+    upside_down = quat_from_axis_angle(x.expand(1, 3), torch.tensor([math.pi]))
+    tilted = quat_from_axis_angle(x.expand(1, 3), torch.tensor([math.pi / 3]))
+    assert rew.uprightness(upright).item() == pytest.approx(1.0)
+    assert rew.uprightness(lying).item() == pytest.approx(0.0, abs=1e-6)
+    assert rew.uprightness(upside_down).item() == pytest.approx(-1.0)
+    assert rew.uprightness(tilted).item() == pytest.approx(0.5, abs=1e-6)  # cos 60 degrees
+    on = torch.ones(1)
+    assert rew.recovery_upright(upside_down, on).item() == 0.0  # clipped: no pay for being upside down
+    assert rew.recovery_upright(tilted, on).item() == pytest.approx(0.5, abs=1e-6)
+    assert rew.recovery_upright(tilted, torch.zeros(1)).item() == 0.0
+    # linear in height (the exp kernel's gradient vanishes far from the reference), capped at the reference
+    z_ref = torch.tensor([0.8, 0.8, 0.8])
+    h = rew.recovery_height(torch.tensor([0.2, 0.4, 1.0]), z_ref, torch.tensor([1.0, 1.0, 1.0]))
+    assert torch.allclose(h, torch.tensor([0.25, 0.5, 1.0]))
+    assert rew.recovery_height(torch.tensor([0.4]), torch.tensor([0.8]), torch.zeros(1)).item() == 0.0
+    cfg = RewardConfig(recovery_height_weight=2.0, recovery_upright_weight=1.0, scale_by_dt=False)
+    assert rew.combine({"recovery_height": h[:1], "recovery_upright": torch.tensor([0.5])}, cfg, 0.02).item() == pytest.approx(1.0)
+    assert RewardConfig().recovery_height_weight == 0.0 and RewardConfig().recovery_upright_weight == 0.0  # the paper's reward

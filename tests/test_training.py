@@ -78,6 +78,35 @@ def test_resume_extends_a_finished_run_and_refuses_flags_that_change_learning(tm
         run_recipe(defaults, ["--resume", last, "--ppo.lr", "1e-4"])
 
 
+def test_amend_changes_the_reward_of_a_resumed_run_and_keeps_the_change_on_record(tmp_path, capsys):
+    """``--resume --amend`` may change what the run is paid for (not its shapes nor its learning
+    rate): the new run folder's config has the new weight, the checkpoint records the change with
+    its iteration, a second resume with the same flags records nothing new."""
+    from rgmt.training import run_recipe
+
+    defaults = recipe_defaults("train_full")
+    run_recipe(defaults, smoke_args(tmp_path / "a", "--run.iterations", "2", "--run.evaluate", "false"))
+    last = str(tmp_path / "a" / "checkpoints" / "last.pt")
+    quiet = ["--run.evaluate", "false", "--run.progress", "false", "--run.logger", "none"]
+    with pytest.raises(ValueError, match="--env.reward.recovery_height_weight.*with --amend"):
+        run_recipe(defaults, ["--resume", last, "--env.reward.recovery_height_weight", "1"])
+    with pytest.raises(ValueError, match="--ppo.lr"):  # the KL schedule owns it: not even with --amend
+        run_recipe(defaults, ["--resume", last, "--amend", "--ppo.lr", "1e-4"])
+    with pytest.raises(ValueError, match="--resume"):
+        run_recipe(defaults, ["--amend", "--env.reward.recovery_height_weight", "1"])
+    amend = ["--amend", "--env.reward.recovery_height_weight", "1", "--env.fall_recovery.probability", "0.3"]
+    run_recipe(defaults, ["--resume", last, "--run.iterations", "3", "--run-dir", str(tmp_path / "b"), *amend, *quiet])
+    assert "amended at iteration 2: --env.reward.recovery_height_weight 0.0 -> 1.0" in capsys.readouterr().out
+    saved = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert saved["env"]["reward"]["recovery_height_weight"] == 1.0 and saved["env"]["fall_recovery"]["probability"] == 0.3
+    ckpt = torch.load(tmp_path / "b" / "checkpoints" / "last.pt", weights_only=False)
+    assert ckpt["amendments"] == [{"iteration": 2, "changes": {"env.reward.recovery_height_weight": [0.0, 1.0],
+                                                               "env.fall_recovery.probability": [0.15, 0.3]}}]
+    run_recipe(defaults, ["--resume", str(tmp_path / "b" / "checkpoints" / "last.pt"), "--run.iterations", "4",
+                          "--run-dir", str(tmp_path / "c"), *amend, *quiet])
+    assert torch.load(tmp_path / "c" / "checkpoints" / "last.pt", weights_only=False)["amendments"] == ckpt["amendments"]
+
+
 def test_stop_at_ends_early_with_the_schedules_of_the_full_length(tmp_path, capsys):
     """``--run.stop_at 2`` of a 4-iteration run stops after 2 with the curriculum a 4-iteration run
     has there (a smaller ``--run.iterations`` would anneal faster); resumed without it, the run

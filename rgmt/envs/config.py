@@ -33,6 +33,11 @@ class RewardConfig:
     soft_joint_limit_factor: float = 0.9  # penalise beyond 90 % of the joint range (Isaac Lab default)
     undesired_contact_weight: float = -0.1
     undesired_contact_threshold: float = 1.0  # N
+    # Shaping inside the fall-recovery window only (rgmt's; 0 = the paper's reward): the anchor's
+    # height as a share of the reference's and its uprightness, each in [0, 1] and linear, so a
+    # fallen robot is paid for every centimetre up (rewards.recovery_height / recovery_upright)
+    recovery_height_weight: float = 0.0
+    recovery_upright_weight: float = 0.0
     # Isaac Lab / mjlab multiply every term by the control dt; the PPO defaults assume that scale.
     scale_by_dt: bool = True
 

@@ -65,6 +65,23 @@ def undesired_contacts(contact_force: Tensor, penalised: Tensor, threshold: floa
     return ((contact_force > threshold) & penalised).sum(-1).to(contact_force.dtype)
 
 
+def uprightness(quat: Tensor) -> Tensor:
+    """World-z component of a body's own z axis (wxyz): 1 upright, 0 lying, -1 upside down."""
+    return 1.0 - 2.0 * (quat[..., 1].square() + quat[..., 2].square())
+
+
+def recovery_height(anchor_z: Tensor, ref_anchor_z: Tensor, recovering: Tensor) -> Tensor:
+    """How far the anchor has risen towards its reference height, in [0, 1], for envs in the
+    fall-recovery window (0 elsewhere). Linear, unlike the exp kernels, whose gradient vanishes
+    when the robot lies a body length from the reference: shaping for getting up."""
+    return (anchor_z / ref_anchor_z.clamp_min(1e-3)).clamp(0.0, 1.0) * recovering
+
+
+def recovery_upright(anchor_quat: Tensor, recovering: Tensor) -> Tensor:
+    """The anchor's uprightness clipped to [0, 1], for envs in the fall-recovery window."""
+    return uprightness(anchor_quat).clamp(0.0, 1.0) * recovering
+
+
 def soft_joint_limits(lower: Tensor, upper: Tensor, factor: float) -> tuple[Tensor, Tensor]:
     mid, half = (lower + upper) / 2, (upper - lower) / 2 * factor
     return mid - half, mid + half
@@ -95,6 +112,8 @@ TERM_WEIGHTS = {
     "action_rate": "action_rate_weight",
     "joint_limit": "joint_limit_weight",
     "undesired_contacts": "undesired_contact_weight",
+    "recovery_height": "recovery_height_weight",
+    "recovery_upright": "recovery_upright_weight",
 }
 
 

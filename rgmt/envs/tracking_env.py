@@ -367,6 +367,10 @@ class G1TrackingEnv(EnvBase):
         terms["action_rate"] = rew.action_rate(action, self.last_action)
         terms["joint_limit"] = rew.joint_limit_violation(state.qpos[:, 7:], self.soft_lower, self.soft_upper)
         terms["undesired_contacts"] = rew.undesired_contacts(state.contact_force, self._penalised, cfg.reward.undesired_contact_threshold)
+        anchor_pos, anchor_quat = robot_kp["body_pos_w"][:, self._anchor_kp], robot_kp["body_quat_w"][:, self._anchor_kp]
+        in_window = self.recovering.to(anchor_pos.dtype)  # the envs that entered this step still down
+        terms["recovery_height"] = rew.recovery_height(anchor_pos[:, 2], ref_kp["body_pos_w"][:, self._anchor_kp, 2], in_window)
+        terms["recovery_upright"] = rew.recovery_upright(anchor_quat, in_window)
         reward = rew.combine(terms, cfg.reward, self.step_dt)
 
         # --- terminations

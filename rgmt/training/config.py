@@ -372,6 +372,9 @@ def build_parser(description: str, defaults: TrainConfig) -> argparse.ArgumentPa
     p.add_argument("--device", default=None, help="cpu or cuda (same as --run.device)")
     p.add_argument("--env-device", default=None, help="the simulator and env's device, e.g. cpu with --device cuda (same as --run.env_device)")
     p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue the run saved in this checkpoint")
+    p.add_argument("--amend", action="store_true",
+                   help="with --resume: flags may also change the reward, the fall-recovery share and window, the curriculum, "
+                        "the entropy and KL target (config.AMENDABLE_FIELDS); the checkpoint records each change and its iteration")
     add_config_arguments(p, defaults)
     return p
 
@@ -463,14 +466,45 @@ def resumable_flags(argv: list[str]) -> list[str]:
     return keep
 
 
-def resume_overrides(cfg: TrainConfig, overridden: list[str]) -> dict[str, Any]:
+# What ``--resume --amend`` may also change: what the run is paid for and how often it falls, not the
+# shapes it saves (observations, model, batch) nor what an optimiser state assumes (the learning rate
+# is the KL schedule's). A long run changes method here rather than start again; the checkpoint
+# records each amendment with its iteration (``amendments``), so the change stays on the record.
+AMENDABLE_PREFIXES = ("env.reward.", "curriculum.")
+AMENDABLE_FIELDS = (
+    "env.fall_recovery.probability", "env.fall_recovery.window_s", "env.fall_recovery.assist_force_max",
+    "ppo.entropy_coeff", "ppo.target_kl",
+)
+
+
+def amendable(path: str) -> bool:
+    return path in AMENDABLE_FIELDS or path.startswith(AMENDABLE_PREFIXES)
+
+
+def resume_overrides(cfg: TrainConfig, overridden: list[str], amend: bool = False) -> dict[str, Any]:
     """The flags given with ``--resume`` as ``{path: value}``; a flag that would change what the
-    run learns (``--ppo.lr``, ``--env.*``...) is an error rather than silently ignored."""
-    bad = [p for p in overridden if p not in RESUMABLE_FIELDS]
+    run learns (``--ppo.lr``, ``--env.*``...) is an error rather than silently ignored, unless
+    ``amend`` (``--amend``) and the field is one a run may change mid-way (:func:`amendable`)."""
+    bad = [p for p in overridden if p not in RESUMABLE_FIELDS and not (amend and amendable(p))]
     if bad:
+        may = [p for p in bad if amendable(p)]
+        hint = (f"; {', '.join('--' + p for p in may)} may change with --amend (recorded in the checkpoint)" if may else "")
         raise FlagValueError(f"--resume continues the run with its saved config; these flags cannot change it: "
-                             f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)})")
+                             f"{', '.join('--' + p for p in bad)} (may change: {', '.join('--' + p for p in RESUMABLE_FIELDS)}){hint}")
     return {path: getattr(*_owner(cfg, path)) for path in overridden}
+
+
+def amendment(cfg: TrainConfig, overrides: dict[str, Any]) -> dict[str, list]:
+    """``{path: [saved, new]}`` for each override that changes what the run learns (the rest of
+    ``overrides`` only changes how long it runs or what it writes)."""
+    changes = {}
+    for path, value in overrides.items():
+        if path in RESUMABLE_FIELDS:
+            continue
+        old = getattr(*_owner(cfg, path))
+        if old != value:
+            changes[path] = [old, value]
+    return changes
 
 
 def apply_resume_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> None:

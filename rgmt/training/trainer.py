@@ -34,7 +34,7 @@ from rgmt.motion.preprocess import check_motion_sources
 from rgmt.objectives import AdaptiveKLSchedule, FallRecoveryCurriculum, make_ppo_loss
 from rgmt.policy import policy_interface
 from rgmt.training.checkpoint import load_checkpoint, pretraining_record, rng_state, save_checkpoint, set_rng_state
-from rgmt.training.config import TrainConfig, apply_resume_overrides
+from rgmt.training.config import TrainConfig, amendment, apply_resume_overrides
 from rgmt.training.distributed import StopRequest
 from rgmt.training.distributed import setup as setup_distributed
 from rgmt.training.environment import make_env
@@ -58,12 +58,20 @@ class Trainer:
                                  "policy (recipes/release.py, recipes/average_checkpoints.py) is for evaluation, play, export "
                                  "and --run.init_from, and cannot be resumed")
         self._schedule_note = ""
+        self.amendments: list[dict] = []
         if ckpt is not None:
             cfg = TrainConfig.from_dict(ckpt["config"])  # the run continues with its own config...
             saved_iterations = cfg.run.iterations
+            changes = amendment(cfg, overrides or {})
             apply_resume_overrides(cfg, overrides or {})  # ...run longer or log differently (config.RESUMABLE_FIELDS)
+            # ...or, with --amend, learn differently from here on: on the record with its iteration
+            self.amendments = list(ckpt.get("amendments", []))
+            if changes:
+                self.amendments.append({"iteration": int(ckpt["iteration"]), "changes": changes})
+                self._schedule_note += "  amended at iteration {}: {}".format(
+                    int(ckpt["iteration"]), ", ".join(f"--{p} {a} -> {b}" for p, (a, b) in changes.items()))
             if cfg.run.iterations != saved_iterations:
-                self._schedule_note = (f"  note: --run.iterations {saved_iterations} -> {cfg.run.iterations} stretches the "
+                self._schedule_note += ("\n" if self._schedule_note else "") + (f"  note: --run.iterations {saved_iterations} -> {cfg.run.iterations} stretches the "
                                        f"schedules (fall-recovery assist, recovery ramp, KL anneal) over the new length from "
                                        f"here on; --run.stop_at ends a run early and keeps them")
         if run_dir:
@@ -189,6 +197,7 @@ class Trainer:
             "parameter_counts": parameter_counts(self.actor, self.critic),
             "world_size": self.dist.world_size,
             "pretraining": self.pretraining,
+            "amendments": self.amendments,  # --resume --amend: [{"iteration", "changes": {flag: [old, new]}}]
             # what rgmt.load_policy rebuilds the actor from without an env
             "interface": policy_interface(self.actor, self.env.observation_spec, self.base_env.step_dt,
                                           self.base_env.action_scale.tolist(), self.base_env.default_joint_pos.tolist()),
