@@ -13,6 +13,8 @@ scale constraint softness. Measured: a G1 standing 0.5 s with every mass x1.1 mo
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 import numpy as np
 import torch
@@ -20,19 +22,28 @@ from torch import Tensor
 
 from rgmt.envs.config import DomainRandomizationConfig
 from rgmt.envs.sim.base import ModelRandomization
+from rgmt.envs.streams import KeyedStreams
+
+Rand = Callable[..., Tensor]  # rand(rows [k], shape=()) -> U[0, 1) [k, *shape]
 from rgmt.robot import g1
 
 
 def draw_model_randomization(cfg: DomainRandomizationConfig, n: int, nbody: int, nu: int, foot_geoms, torso: int,
-                             generator: torch.Generator) -> ModelRandomization:
+                             generator: torch.Generator | None = None, streams: KeyedStreams | None = None) -> ModelRandomization:
     """Per-world model parameters for ``n`` worlds of a model with ``nbody`` bodies and ``nu``
-    actuators (pure: the env's backends and the peers' simulations apply the same draws)."""
+    actuators (pure: the env's backends and the peers' simulations apply the same draws), from
+    ``generator`` or, where given, from per-world keyed ``streams`` (:mod:`rgmt.envs.streams`)."""
+    if (generator is None) == (streams is None):
+        raise ValueError("draw_model_randomization takes a generator or keyed streams")
+    device = generator.device if streams is None else streams.device
 
     def u(lo, hi, *shape):
-        return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64, device=generator.device)
+        if streams is not None:
+            return lo + (hi - lo) * streams.uniform(shape[1:], dtype=torch.float64)
+        return lo + (hi - lo) * torch.rand(*shape, generator=generator, dtype=torch.float64, device=device)
 
     return ModelRandomization(
-        geom_ids=torch.as_tensor(np.asarray(foot_geoms), dtype=torch.long, device=generator.device),
+        geom_ids=torch.as_tensor(np.asarray(foot_geoms), dtype=torch.long, device=device),
         foot_friction=u(*cfg.foot_friction, n),
         com_body=int(torso),
         com_offset=torch.stack([u(-b, b, n) for b in cfg.torso_com_offset], dim=-1),
@@ -53,15 +64,22 @@ def check_latency_share(share: float) -> float:
     return float(share)
 
 
-def draw_latency(k: int, lo: int, hi: int, share: float = 1.0, *, device=None, generator: torch.Generator | None = None) -> Tensor:
+def draw_latency(k: int, lo: int, hi: int, share: float = 1.0, *, device=None, generator: torch.Generator | None = None,
+                 streams: KeyedStreams | None = None, rows: Tensor | None = None) -> Tensor:
     """``k`` per-env delays in control steps: ``U{lo..hi}`` for a ``share`` of them, ``lo`` for the rest.
 
     ``share`` is the latency curriculum's phase-in (:class:`rgmt.objectives.CurriculumConfig`): a
     policy fine-tuned at once under a full step of latency each way lost most of its tracking
     (``docs/results/robustness.md``). At ``share == 1`` it draws exactly what ``torch.randint`` alone
-    would, so runs without the curriculum keep their random streams.
+    would, so runs without the curriculum keep their random streams. ``streams`` (keyed per row,
+    :mod:`rgmt.envs.streams`) with ``rows`` (the k row indices) replace the generator.
     """
     check_latency_share(share)
+    if streams is not None:
+        d = streams.randint(lo, hi + 1, (), rows).to(device)
+        if share < 1.0 and hi > lo:
+            d = torch.where(streams.uniform((), rows).to(device) < share, d, torch.full_like(d, lo))
+        return d
     d = torch.randint(lo, hi + 1, (k,), device=device, generator=generator)
     if share < 1.0 and hi > lo:
         late = torch.rand(k, device=device, generator=generator) < share
@@ -91,30 +109,33 @@ class DomainRandomizer:
         self.torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, g1.ANCHOR_BODY)
         self.drawn: dict[str, np.ndarray] = {}
 
-    def randomize_models(self, generator: torch.Generator) -> dict[str, np.ndarray]:
-        """Draw per-world parameters on the generator's device (the env's) and hand them to the
-        backend (call once, before any reset)."""
+    def randomize_models(self, generator: torch.Generator | None = None, streams: KeyedStreams | None = None) -> dict[str, np.ndarray]:
+        """Draw per-world parameters on the generator's device (the env's), or from per-world keyed
+        streams, and hand them to the backend (before the resets that should see them)."""
         model = self.sim.model
-        params = draw_model_randomization(self.cfg, self.sim.num_envs, model.nbody, model.nu, self.foot_geoms, int(self.torso), generator)
+        params = draw_model_randomization(self.cfg, self.sim.num_envs, model.nbody, model.nu, self.foot_geoms, int(self.torso),
+                                          generator, streams)
         self.sim.randomize_model(params)
         self.drawn = drawn_values(params)
         return self.drawn
 
-    def _draw_timer(self, k: int, generator: torch.Generator) -> Tensor:
+    def _draw_timer(self, ids: Tensor, rand: Rand) -> Tensor:
         lo, hi = self.cfg.push_interval_s
-        return lo + (hi - lo) * torch.rand(k, device=self.device, generator=generator)
+        return lo + (hi - lo) * rand(ids)
 
-    def on_reset(self, ids: Tensor, generator: torch.Generator) -> None:
-        self.push_timer[ids] = self._draw_timer(ids.numel(), generator)
+    def on_reset(self, ids: Tensor, rand: Rand) -> None:
+        """``rand(rows, shape)``: U[0, 1) [len(rows), *shape], the env's draws (``G1TrackingEnv._rand``)."""
+        self.push_timer[ids] = self._draw_timer(ids, rand)
 
-    def after_step(self, generator: torch.Generator) -> Tensor:
+    def after_step(self, rand: Rand) -> Tensor:
         """Push the worlds whose timer expired; returns their mask. Drawn for every world and
         applied where due, so a GPU step reads nothing back."""
         self.push_timer -= self.step_dt
         due = self.push_timer <= 0
         n, nv = self.sim.num_envs, self.sim.model.nv
+        every = torch.arange(n, device=self.device)
         dqvel = torch.zeros(n, nv, device=self.device)
-        dqvel[:, :6] = (torch.rand(n, 6, device=self.device, generator=generator) * 2 - 1) * self.push_bound
+        dqvel[:, :6] = (rand(every, (6,)) * 2 - 1) * self.push_bound
         self.sim.push(due, dqvel)
-        self.push_timer = torch.where(due, self._draw_timer(n, generator), self.push_timer)
+        self.push_timer = torch.where(due, self._draw_timer(every, rand), self.push_timer)
         return due

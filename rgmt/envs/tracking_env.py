@@ -34,6 +34,7 @@ from rgmt.envs import rewards as rew
 from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import DomainRandomizer, check_latency_share, draw_latency
+from rgmt.envs.streams import KeyedStreams
 from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.errors import IncompatiblePolicyError
@@ -103,6 +104,7 @@ class G1TrackingEnv(EnvBase):
         dev = self.device
         self._rng = torch.Generator(device=dev)
         self._rng.manual_seed(0 if seed is None else int(seed))
+        self._streams: KeyedStreams | None = None  # set_streams: per-row keyed draws instead (evaluation)
 
         dr = cfg.domain_randomization
         self.sim: SimBackend = make_sim_backend(
@@ -209,9 +211,30 @@ class G1TrackingEnv(EnvBase):
         i = self._kp_lib
         return {k: ref[k][:, i] for k in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")}
 
-    def _uniform(self, shape, bound) -> Tensor:
+    def set_streams(self, streams: KeyedStreams | None) -> None:
+        """Draw from per-row keyed streams (:mod:`rgmt.envs.streams`) instead of the env's
+        generator, from the next reset on: an evaluation keys them by segment, so what a
+        segment draws (latency, pushes, model randomisation, start noise) is its own whatever
+        shares its batch. The model randomisation is drawn again from them. ``None``: the generator."""
+        if streams is not None and streams.num_rows != self.num_envs:
+            raise ValueError(f"streams for {streams.num_rows} rows on an env of {self.num_envs}")
+        self._streams = None if streams is None else streams.to(self.device)
+        if self.randomizer is not None and streams is not None:
+            self.randomizer.randomize_models(streams=self._streams.child("model"))
+
+    def _stream(self, name: str) -> KeyedStreams | None:
+        return None if self._streams is None else self._streams.child(name)
+
+    def _rand(self, ids: Tensor, shape: tuple[int, ...] = (), dtype=torch.float32) -> Tensor:
+        """U[0, 1) [len(ids), *shape]: the rows' keyed streams, else one draw of the generator."""
+        if self._streams is not None:
+            return self._streams.uniform(shape, ids, dtype=dtype)
+        return torch.rand((ids.numel(), *shape), device=self.device, generator=self._rng, dtype=dtype)
+
+    def _uniform(self, ids: Tensor, shape: tuple[int, ...], bound) -> Tensor:
+        """U(-bound, bound) [len(ids), *shape]."""
         bound = torch.as_tensor(bound, device=self.device, dtype=torch.float32)
-        return (torch.rand(shape, device=self.device, generator=self._rng) * 2 - 1) * bound
+        return (self._rand(ids, shape) * 2 - 1) * bound
 
     @contextlib.contextmanager
     def _torch_threads(self):
@@ -282,35 +305,38 @@ class G1TrackingEnv(EnvBase):
         ref = self._reference(clip, frame)
         if self._target_history is not None:
             lo, hi = (int(v) for v in cfg.action_delay_steps)
-            self.action_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng)
+            self.action_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng,
+                                                  streams=self._stream("action_delay"), rows=ids)
             # until the first targets arrive the motors hold the start's reference pose (a = 0)
             self._target_history[ids] = ref["joint_pos"][:, None, :]
         if self._sent_target is not None:
             lo, hi = (int(v) for v in cfg.physics_delay_steps)
-            self.physics_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng)
+            self.physics_delay[ids] = draw_latency(k, lo, hi, self.latency_scale, device=self.device, generator=self._rng,
+                                                   streams=self._stream("physics_delay"), rows=ids)
             self._sent_target[ids] = ref["joint_pos"]
         root_ref_pos, root_ref_quat = ref["root_pos"], ref["root_quat"]
         # --- reference state initialisation with BeyondMimic's noise ranges
-        pos = root_ref_pos + self._uniform((k, 3), [r.pos_xy, r.pos_xy, r.pos_z])
-        rpy = self._uniform((k, 3), [r.rot_roll_pitch, r.rot_roll_pitch, r.rot_yaw])
+        pos = root_ref_pos + self._uniform(ids, (3,), [r.pos_xy, r.pos_xy, r.pos_z])
+        rpy = self._uniform(ids, (3,), [r.rot_roll_pitch, r.rot_roll_pitch, r.rot_yaw])
         quat = quat_mul(quat_from_euler_xyz(rpy[:, 0], rpy[:, 1], rpy[:, 2]), root_ref_quat)
-        lin_vel = ref["body_lin_vel_w"][:, self._root_lib] + self._uniform((k, 3), [r.lin_vel_xy, r.lin_vel_xy, r.lin_vel_z])
-        ang_vel_w = ref["body_ang_vel_w"][:, self._root_lib] + self._uniform((k, 3), [r.ang_vel_roll_pitch, r.ang_vel_roll_pitch, r.ang_vel_yaw])
-        joints = (ref["joint_pos"] + self._uniform((k, g1.NUM_JOINTS), r.joint_pos)).clamp(self.soft_lower, self.soft_upper)
+        lin_vel = ref["body_lin_vel_w"][:, self._root_lib] + self._uniform(ids, (3,), [r.lin_vel_xy, r.lin_vel_xy, r.lin_vel_z])
+        ang_vel_w = ref["body_ang_vel_w"][:, self._root_lib] + self._uniform(ids, (3,), [r.ang_vel_roll_pitch, r.ang_vel_roll_pitch, r.ang_vel_yaw])
+        joints = (ref["joint_pos"] + self._uniform(ids, (g1.NUM_JOINTS,), r.joint_pos)).clamp(self.soft_lower, self.soft_upper)
         joint_vel = ref["joint_vel"].clone()
         # --- fall recovery: some envs start from a randomised unstable state instead
         fr = cfg.fall_recovery
         rec = torch.zeros(k, dtype=torch.bool, device=self.device)
         p_rec = fr.probability * self.recovery_scale
         if fr.enabled and p_rec > 0:
-            rec = torch.rand(k, device=self.device, generator=self._rng) < p_rec
+            rec = self._rand(ids) < p_rec
         m = int(rec.sum()) if fr.enabled and p_rec > 0 else 0  # the reset's one host read
         if m:
-            tilt = self._uniform((m, 2), fr.max_tilt)
-            yaw = quat_yaw(root_ref_quat[rec]) + self._uniform((m,), math.pi)
+            down = ids[rec]
+            tilt = self._uniform(down, (2,), fr.max_tilt)
+            yaw = quat_yaw(root_ref_quat[rec]) + self._uniform(down, (), math.pi)
             quat[rec] = quat_from_euler_xyz(tilt[:, 0], tilt[:, 1], yaw)
-            joints[rec] = (ref["joint_pos"][rec] + self._uniform((m, g1.NUM_JOINTS), fr.joint_noise)).clamp(self.joint_lower, self.joint_upper)
-            clearance = fr.drop_clearance_min + torch.rand(m, device=self.device, generator=self._rng) * (fr.drop_clearance_max - fr.drop_clearance_min)
+            joints[rec] = (ref["joint_pos"][rec] + self._uniform(down, (g1.NUM_JOINTS,), fr.joint_noise)).clamp(self.joint_lower, self.joint_upper)
+            clearance = fr.drop_clearance_min + self._rand(down) * (fr.drop_clearance_max - fr.drop_clearance_min)
             lin_vel[rec] = 0.0
             ang_vel_w[rec] = 0.0
             joint_vel[rec] = 0.0
@@ -324,9 +350,9 @@ class G1TrackingEnv(EnvBase):
         self.recovery_env[ids] = rec
         self.recovering[ids] = rec
         self.recovery_steps[ids] = 0
-        self.assist_magnitude[ids] = torch.rand(k, device=self.device, generator=self._rng) * fr.assist_force_max * rec
+        self.assist_magnitude[ids] = self._rand(ids) * fr.assist_force_max * rec
         if self.randomizer is not None:
-            self.randomizer.on_reset(ids, self._rng)
+            self.randomizer.on_reset(ids, self._rand)
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -407,7 +433,7 @@ class G1TrackingEnv(EnvBase):
         out.set("truncated", truncated.unsqueeze(-1))
         out.set("done", done.unsqueeze(-1))
         if self.randomizer is not None:
-            self.randomizer.after_step(self._rng)
+            self.randomizer.after_step(self._rand)
         return out
 
     def _external_forces(self) -> Tensor | None:

@@ -26,9 +26,11 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.evaluation.policies import RowInvariantPolicy
 from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments, protocol_configs
 from rgmt.motion.library import MotionLibrary
-from rgmt.training.environment import make_env
+from rgmt.training.environment import make_env, use_streams
 
 __all__ = ["GetUpConfig", "get_up_env_config", "get_up_policy", "summarise_get_up"]
 
@@ -63,6 +65,11 @@ def _roll(policy, library: MotionLibrary, segs: list[Segment], env_cfg, tcfg, de
     base.set_assist_scale(0.0)
     base.set_recovery_scale(1.0)
     dev = base.device
+    # each start's fall (tilt, joints, drop) and noise from its own stream: the same in any batch
+    names = library.clip_names
+    use_streams(env, KeyedStreams(segment_keys([names[s.clip] for s in segs], [s.start for s in segs],
+                                               [s.steps for s in segs], seed, device=dev)))
+    policy = RowInvariantPolicy(policy)
     up_at = torch.full((n,), -1, dtype=torch.long, device=dev)  # control steps to get up; -1: not (yet)
     try:
         td = env.reset(reset_clip=torch.tensor([s.clip for s in segs], device=dev),

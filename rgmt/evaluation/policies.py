@@ -30,6 +30,29 @@ class ZeroResidualPolicy:
         return td.set(K.ACTION, torch.zeros(td.batch_size + (g1.NUM_JOINTS,), device=td.device))
 
 
+class RowInvariantPolicy:
+    """``policy`` called on batches of at least ``rows`` rows (a multiple of it; the last row
+    repeated as padding), so a row's action does not depend on how many rows share its batch.
+
+    Why: CPU matrix kernels pick another code path for a handful of rows. The walking release's
+    actions for one row alone and the same row in a batch of 64 differ by up to 2e-6 with 2
+    threads (batches of 1-11 rows differ, 12 and more agree); a marginal segment then falls on one
+    side or the other. From 16 rows up every batch size gave the same actions (measured with 1
+    and 2 threads on this CPU).
+    """
+
+    def __init__(self, policy, rows: int = 16):
+        self.policy, self.rows = policy, int(rows)
+
+    def __call__(self, td: TensorDict) -> TensorDict:
+        n = td.batch_size[0]
+        m = max(self.rows, -(-n // self.rows) * self.rows)
+        if m == n:
+            return self.policy(td)
+        pad = torch.arange(m, device=td.device).clamp_(max=n - 1)
+        return self.policy(td[pad])[:n]
+
+
 @dataclass
 class LoadedPolicy:
     """A checkpoint's actor with the configuration it was trained with."""

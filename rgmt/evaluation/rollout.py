@@ -7,6 +7,10 @@ Protocol (what the numbers mean)
   length; each segment is an episode that starts from the reference state at its first frame
   (so one early fall does not hide the rest of a 4-minute clip). Segment starts are
   ``floor(linspace(0, T - 1, n + 1))[:-1]`` with ``n = ceil((T - 1) / (segment_s · fps))``.
+* Every random draw of a segment (observation and command noise, sensor offsets, latency, pushes,
+  randomised models) comes from a stream keyed by the segment (its clip's name, start frame,
+  length) and the seed (:mod:`rgmt.envs.streams`), and the policy sees batches of at least 16
+  rows: a segment scores the same alone, in any motion set and at any ``max_envs``.
 * Start-state noise, pushes, domain randomisation, action and observation latency and sensor offsets are off
   (``EvaluationConfig.sensor_offset_level`` switches the offsets on), early terminations are off; fall
   recovery is not used to start episodes but the policy is free to recover. Observation noise
@@ -36,10 +40,11 @@ from torchrl.envs.utils import step_mdp
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.evaluation import metrics
 from rgmt.evaluation.intervals import episode_intervals
-from rgmt.evaluation.policies import ZeroResidualPolicy
+from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.evaluation.policies import RowInvariantPolicy, ZeroResidualPolicy
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
-from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
+from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config, use_streams
 from rgmt.transforms import TransformsConfig
 
 __all__ = ["METRICS", "EvaluationConfig", "EvaluationResult", "Segment", "plan_segments", "evaluate", "summarise", "chosen_clips", "ZeroResidualPolicy"]
@@ -131,6 +136,12 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
     env = make_env(library, n, env_config, tcfg, device=device, seed=seed)
     base = env.base_env
     dev = base.device
+    # every draw a segment makes comes from its own stream (clip, start, length, seed), and the
+    # policy sees batches of at least 16 rows: a segment scores the same in any batch
+    names = library.clip_names
+    use_streams(env, KeyedStreams(segment_keys([names[s.clip] for s in segs], [s.start for s in segs],
+                                               [s.steps for s in segs], seed, device=dev)))
+    policy = RowInvariantPolicy(policy)
     clip = torch.tensor([s.clip for s in segs], device=dev)
     start = torch.tensor([s.start for s in segs], device=dev)
     steps = torch.tensor([s.steps for s in segs], device=dev)

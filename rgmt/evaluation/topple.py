@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rgmt.envs.streams import KeyedStreams, segment_keys
 from rgmt.evaluation import metrics
 from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments
 from rgmt.math.quaternion import quat_yaw
@@ -88,11 +89,16 @@ class ToppleProbe:
 
     keep_fallen = True
 
-    def __init__(self, n: int, cfg: ToppleConfig, fps: float, root: int, seed: int):
+    def __init__(self, n: int, cfg: ToppleConfig, fps: float, root: int, seed: int, keys: Tensor | None = None):
+        """``keys``: the segments' stream keys (:func:`rgmt.envs.streams.segment_keys`), so each
+        is pushed to its own side whatever shares its batch; None: one generator for the batch."""
         self.cfg, self.fps, self.root = cfg, fps, int(root)
         self.push_step = cfg.steps(cfg.push_at_s, fps)
-        g = torch.Generator().manual_seed(int(seed))
-        self.side = torch.where(torch.rand(n, generator=g) < 0.5, -1.0, 1.0).double()  # +1: to the robot's left
+        if keys is not None:
+            u = KeyedStreams(keys.cpu(), "topple_side").uniform(())
+        else:
+            u = torch.rand(n, generator=torch.Generator().manual_seed(int(seed)))
+        self.side = torch.where(u < 0.5, -1.0, 1.0).double()  # +1: to the robot's left
         self.height_error, self.tilt, self.mpjpe = [], [], []
         self._before = torch.zeros(n, dtype=torch.bool)  # fell before the push
         self._down = torch.zeros(n, dtype=torch.bool)  # fell after it and not up yet (online, for hold)
@@ -194,7 +200,8 @@ def _run(cfg: ToppleConfig, library: MotionLibrary, roll) -> dict:
     for seed in cfg.seeds:
         for i in range(0, len(segs), cfg.max_envs):
             batch = segs[i : i + cfg.max_envs]
-            probe = ToppleProbe(len(batch), cfg, library.fps, root, int(seed))
+            keys = segment_keys([library.clip_names[s.clip] for s in batch], [s.start for s in batch], [s.steps for s in batch], int(seed))
+            probe = ToppleProbe(len(batch), cfg, library.fps, root, int(seed), keys=keys)
             roll(batch, int(seed), probe)
             rows += probe.rows(batch, int(seed))
     return {**summarise_topple(rows, cfg), "episodes_detail": rows}

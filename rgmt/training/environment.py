@@ -8,7 +8,7 @@ from torchrl.envs import Compose, StepCounter, TransformedEnv
 
 from rgmt.envs import G1TrackingEnv, G1TrackingEnvConfig
 from rgmt.motion.library import MotionLibrary
-from rgmt.transforms import TransformsConfig, make_paper_transforms
+from rgmt.transforms import TransformsConfig, key_transforms, make_paper_transforms
 
 
 def make_env(
@@ -25,6 +25,15 @@ def make_env(
         tcfg.seed = seed
     stack = make_paper_transforms(base, config=tcfg)
     return TransformedEnv(base, Compose(StepCounter(), *stack.transforms))
+
+
+def use_streams(env: TransformedEnv, streams) -> TransformedEnv:
+    """Every random draw of ``env`` (the base env's and each noise transform's) from per-row keyed
+    streams (:class:`rgmt.envs.streams.KeyedStreams`, one row per env) from the next reset on;
+    ``None`` goes back to the seeded generators. Evaluations key them by segment."""
+    env.base_env.set_streams(streams)
+    key_transforms(env.transform, streams.child("transforms") if streams is not None else None)
+    return env
 
 
 def nominal_transforms_config(transforms_config: TransformsConfig, observation_delay_steps: int = 0,

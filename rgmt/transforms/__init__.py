@@ -18,7 +18,7 @@ and :func:`torchrl_layout`.
 
 from rgmt.transforms.command_noise import CommandNoise, CommandNoiseConfig
 from rgmt.transforms.command_window import CommandWindow
-from rgmt.transforms.factory import TransformsConfig, find_transform, make_paper_transforms, seed_transforms
+from rgmt.transforms.factory import TransformsConfig, find_transform, key_transforms, make_paper_transforms, seed_transforms
 from rgmt.transforms.history import ProprioHistory, RootOnlyOutputs, torchrl_layout
 from rgmt.transforms.observation_delay import ObservationDelay
 from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
@@ -37,5 +37,6 @@ __all__ = [
     "find_transform",
     "make_paper_transforms",
     "seed_transforms",
+    "key_transforms",
     "torchrl_layout",
 ]

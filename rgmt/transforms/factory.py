@@ -42,7 +42,7 @@ from rgmt.transforms.history import ProprioHistory
 from rgmt.transforms.observation_delay import ObservationDelay
 from rgmt.transforms.observation_noise import ObservationNoise, ObservationNoiseConfig, SeededNoise
 
-__all__ = ["TransformsConfig", "make_paper_transforms", "seed_transforms", "find_transform"]
+__all__ = ["TransformsConfig", "make_paper_transforms", "seed_transforms", "key_transforms", "find_transform"]
 
 
 @dataclass
@@ -132,6 +132,15 @@ def seed_transforms(module: nn.Module, seed: int) -> int:
         if isinstance(m, SeededNoise):
             seed = m.set_seed(seed)
     return seed
+
+
+def key_transforms(module: nn.Module, streams) -> None:
+    """Give every noise transform in ``module`` its own child of ``streams`` (keyed per env row,
+    :class:`rgmt.envs.streams.KeyedStreams`), named by its class and place in the stack; ``None``
+    puts them back on their generators."""
+    noise = [m for m in module.modules() if isinstance(m, SeededNoise)]
+    for i, m in enumerate(noise):
+        m.set_streams(None if streams is None else streams.child(f"{i}:{type(m).__name__}"))
 
 
 def find_transform(module: nn.Module, cls: type):

@@ -61,9 +61,13 @@ class ObservationDelay(SeededNoise, Transform):
         (the latency curriculum calls it, as it does the env's action delay)."""
         self.share = check_latency_share(share)
 
-    def _draw(self, n: int, like: torch.Tensor) -> torch.Tensor:
+    def _draw(self, n: int, like: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Delays for ``n`` envs, or with keyed streams for the env indices ``rows`` (None: all)."""
         if self.lo == self.hi:
-            return torch.full((n,), self.lo, dtype=torch.long, device=like.device)
+            return torch.full((n if rows is None else rows.numel(),), self.lo, dtype=torch.long, device=like.device)
+        if self.streams is not None:
+            return draw_latency(n, self.lo, self.hi, self.share, device=like.device, streams=self.streams,
+                                rows=None if rows is None else rows.to(self.streams.device))
         return draw_latency(n, self.lo, self.hi, self.share, device=like.device, generator=self._generator(like.device))
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -80,7 +84,13 @@ class ObservationDelay(SeededNoise, Transform):
         else:
             rows = rows.reshape(n).to(obs.device)
             self.__dict__["_ring"] = torch.where(rows.view(n, *([1] * (ring.ndim - 1))), fresh, ring)
-            self.__dict__["_delay"] = torch.where(rows, self._draw(n, obs), delay)
+            if self.streams is not None:  # keyed: only the reset rows draw
+                ids = rows.nonzero().squeeze(-1)
+                delay = delay.clone()
+                delay[ids] = self._draw(n, obs, ids)
+                self.__dict__["_delay"] = delay
+            else:
+                self.__dict__["_delay"] = torch.where(rows, self._draw(n, obs), delay)
         return tensordict_reset  # at a reset the newest observation is the only one: nothing to delay
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

@@ -101,8 +101,25 @@ class SeededNoise:
             gens[device] = g
         return g
 
-    def _uniform(self, shape, like: torch.Tensor) -> torch.Tensor:
-        """U(-1, 1) of ``shape`` with the dtype and device of ``like``."""
+    def set_streams(self, streams) -> None:
+        """Draw from per-row keyed streams (:class:`rgmt.envs.streams.KeyedStreams`, one row per env)
+        instead of the generator: what an evaluation does, so that a segment's noise is its own
+        whatever else shares its batch. ``None``: back to the generator."""
+        self.__dict__["_streams"] = streams
+
+    @property
+    def streams(self):
+        return self.__dict__.get("_streams")
+
+    def _uniform(self, shape, like: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """U(-1, 1) of ``shape`` with the dtype and device of ``like``; with keyed streams the
+        first dimension is the env rows (``rows``: their indices, None: every row)."""
+        streams = self.streams
+        if streams is not None:
+            shape = tuple(shape)
+            if rows is None and shape[0] != streams.num_rows:
+                raise ValueError(f"{type(self).__name__}: keyed streams for {streams.num_rows} envs, a draw for {shape[0]}")
+            return (streams.uniform(shape[1:], rows, dtype=like.dtype) * 2 - 1).to(like.device)
         u = torch.empty(shape, device=like.device, dtype=like.dtype)
         return u.uniform_(-1.0, 1.0, generator=self._generator(like.device))
 
@@ -119,6 +136,11 @@ class SeededNoise:
             rows = None  # first use, or another batch layout: draw every row
         elif current.device != like.device:
             current = current.to(like.device)
+        if self.streams is not None and rows is not None:  # keyed: only the reset rows draw
+            ids = rows.reshape(-1).nonzero().squeeze(-1)
+            out = current.clone()
+            out[ids] = self._uniform((ids.numel(), width), like, ids.to(self.streams.device))
+            return out
         fresh = self._uniform((*batch, width), like)
         return fresh if rows is None else torch.where(rows.reshape(*batch, 1), fresh, current)
 
