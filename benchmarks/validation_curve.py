@@ -38,6 +38,9 @@ from pathlib import Path
 # the reference commands of every curve: no command noise unless --perturb sets some, whatever the
 # run was trained with, so that curves of runs trained with and without it compare
 CLEAN = "clean"
+# every draw of a segment from its own keyed stream (rgmt.envs.streams; issue 53), not the batch's
+# generator: rows measured the old way ("batch") do not extend under it
+STREAMS = "segment"
 
 FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg",
           "upright_success", "crouching_success")
@@ -116,7 +119,7 @@ def protocol(library, motions: list[str], segment_s: float, seeds: int, perturb:
     ``--motions``, which may name the same files another way), the segment length, the seeds and
     the perturbation (None: nominal)."""
     return {"clips": {c.name: c.num_frames for c in library.clips}, "segment_s": float(segment_s), "seeds": int(seeds),
-            "motions": list(motions), "perturbation": perturb, "commands": CLEAN}
+            "motions": list(motions), "perturbation": perturb, "commands": CLEAN, "streams": STREAMS}
 
 
 def parse_perturb(text: str | None):
@@ -147,7 +150,8 @@ def check_protocol(path: Path, current: dict, has_rows: bool, trained_command_no
     if "commands" not in saved and trained_command_noise == 0.0:
         saved["commands"] = CLEAN
         path.write_text(json.dumps(saved, indent=2))
-    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation", "commands", "test") if saved.get(k) != current.get(k)]
+    saved.setdefault("streams", "batch")  # curves from before keyed streams drew each batch's noise from one generator
+    differ = [k for k in ("clips", "segment_s", "seeds", "perturbation", "commands", "test", "streams") if saved.get(k) != current.get(k)]
     if differ:
         detail = "; ".join(f"{k}: saved {saved.get(k)!r}, now {current.get(k)!r}" for k in differ if k != "clips")
         if "clips" in differ:

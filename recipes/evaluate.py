@@ -30,7 +30,7 @@ from rgmt.evaluation import EvaluationConfig, assign_subsets, evaluate
 from rgmt.evaluation.falls import segment_kinds, success_by_kind
 from rgmt.evaluation.peers import PeerError, add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.policies import resolve_policies
-from rgmt.evaluation.report import table_a, write_metrics
+from rgmt.evaluation.report import paired_table, table_a, write_metrics
 from rgmt.evaluation.videos import record_worst
 from rgmt.paths import new_run_dir
 
@@ -127,6 +127,9 @@ def main(argv=None) -> int:
         if args.video_worst:
             print(f"note: no videos for peer {peer.name} (videos are rendered by rgmt's env)", file=sys.stderr)
     summary = "Table (a) layout: success and E_MPJPE (mm, mean ± std over seeds) per subset\n" + table_a(results)
+    paired = paired_table(results)
+    if paired:
+        summary += "\n\n" + paired
     print(summary)
     info = {"motions": args.motions or ["bundled"], "manifest": args.manifest, "evaluation": vars(cfg) | {"seeds": list(cfg.seeds)}}
     js, cs = write_metrics(out, results, info)

@@ -26,8 +26,11 @@ leaves out of training. It needs rgmt's env, so peers skip it.
 
 Writes ``DIR/robustness.json``: ``{"meta": {...}, "policies": {NAME: {"nominal": AGG, "families":
 {FAMILY: {LEVEL: AGG}}, "topple": {...}, "get_up": {...}}}}`` with ``AGG`` the evaluator's
-aggregate (success, survival, mpjpe_mm, ...); ``DIR/table.txt`` (success and E_MPJPE per policy,
-family and level, the topple and get-up outcomes) and ``DIR/robustness.png`` (success against level, a panel per family,
+aggregate (success, survival, mpjpe_mm, ..., ``n`` and 95 % intervals) plus ``vs_nominal`` and,
+after the first policy, ``vs_first``: the paired success difference against the policy's own
+nominal and against the first policy on the same segments and seeds
+(:func:`rgmt.evaluation.intervals.paired_difference`); ``DIR/table.txt`` (success with its interval,
+E_MPJPE and the paired differences per policy, family and level, the topple and get-up outcomes) and ``DIR/robustness.png`` (success against level, a panel per family,
 a line per policy).
 
 Another model of the G1 is run through ``recipes/sim2sim.py --robot-model`` (rgmt's policies on
@@ -48,9 +51,11 @@ from rgmt.envs.tracking_env import make_library
 from rgmt.errors import FlagValueError, require_file, run_main
 from rgmt.evaluation import EvaluationConfig, evaluate
 from rgmt.evaluation.get_up import GetUpConfig, get_up_policy
+from rgmt.evaluation.intervals import paired_difference
 from rgmt.evaluation.peers import add_peer_arguments, evaluate_peer, peers_from_args
 from rgmt.evaluation.perturbations import COMBINED, DEPLOY, FAMILIES, family_levels, perturbation
 from rgmt.evaluation.policies import resolve_policies
+from rgmt.evaluation.report import interval
 from rgmt.evaluation.topple import LADDER, ToppleConfig, calibrate, topple_peer, topple_policy
 from rgmt.paths import new_run_dir
 
@@ -108,10 +113,10 @@ def trackers(policies, sources, peers, library, device, robot_model: str | None,
     out = []
     for pol, source in zip(policies, sources):
         onnx = _onnx_of(source) if source else None
-        other = (lambda cfg, onnx=onnx: evaluate_peer(RgmtOnnxPeer(onnx, robot_model, library), library, cfg).aggregate) if onnx and robot_model else None
+        other = (lambda cfg, onnx=onnx: evaluate_peer(RgmtOnnxPeer(onnx, robot_model, library), library, cfg)) if onnx and robot_model else None
         out.append(Tracker(
             pol.name,
-            lambda cfg, pol=pol: evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device).aggregate,
+            lambda cfg, pol=pol: evaluate(pol.policy, library, pol.env_config, pol.transforms_config, cfg, device=device),
             lambda tc, pol=pol: topple_policy(pol.policy, library, pol.env_config, pol.transforms_config, tc, device=device),
             other,
             lambda gc, pol=pol: get_up_policy(pol.policy, library, pol.env_config, pol.transforms_config, gc, device=device)))
@@ -121,30 +126,46 @@ def trackers(policies, sources, peers, library, device, robot_model: str | None,
         if peer_model and cfg is not None and hasattr(cfg, "model_file"):
             def other(ecfg, put=put, cfg=cfg):
                 moved = type(put.peer)(put.peer.source, replace(cfg, model_file=str(Path(peer_model).resolve())))
-                return evaluate_peer(moved, library, ecfg).aggregate
-        out.append(Tracker(put.name, lambda ecfg, p=put.peer: evaluate_peer(p, library, ecfg).aggregate,
+                return evaluate_peer(moved, library, ecfg)
+        out.append(Tracker(put.name, lambda ecfg, p=put.peer: evaluate_peer(p, library, ecfg),
                            lambda tc, p=put.peer: topple_peer(p, library, tc), other))
     return out
 
 
+def _signed_pts(d: dict | None) -> str:
+    """A paired success difference as ``+3.1 pts [-2.0, +8.2]`` ("" where there is none)."""
+    if not d or not d.get("n"):
+        return ""
+    lo, hi = d["ci95"]
+    star = " *" if d.get("excludes_zero") else ""
+    return f"{100 * d['difference']:+.1f} pts [{100 * lo:+.1f}, {100 * hi:+.1f}]{star}"
+
+
 def table(doc: dict) -> str:
-    """Success / E_MPJPE per policy, family and level, the topple and get-up outcomes (text)."""
+    """Success (95 % Wilson interval) / E_MPJPE per policy, family and level, with the paired
+    differences against nominal and against the first policy; the topple and get-up outcomes (text)."""
     lines = []
+    names = list(doc["policies"])
     for name, r in doc["policies"].items():
         n = r["nominal"]
-        lines += [name, f"  {'nominal':<16} {'':<12} {100 * n['success']:>6.1f} %  {n['mpjpe_mm']:>6.1f} mm"]
+        lines += [name, f"  {'':<16} {'':<12} {'success':>8} {'95 % CI':>9} {'E_MPJPE':>9}  {'- nominal (paired)':<26} "
+                        + (f"- {names[0]} (paired)" if name != names[0] else ""),
+                  f"  {'nominal':<16} {'':<12} {100 * n['success']:>6.1f} % {interval(n):>9} {n['mpjpe_mm']:>6.1f} mm"]
         for family, levels in r["families"].items():
             for level, agg in levels.items():
-                lines.append(f"  {family:<16} {level:<12} {100 * agg['success']:>6.1f} %  {agg['mpjpe_mm']:>6.1f} mm")
+                lines.append(f"  {family:<16} {level:<12} {100 * agg['success']:>6.1f} % {interval(agg):>9} {agg['mpjpe_mm']:>6.1f} mm  "
+                             f"{_signed_pts(agg.get('vs_nominal')):<26} {_signed_pts(agg.get('vs_first'))}")
+        if n.get("n"):
+            lines.append(f"  n = {n['n']} episodes (segments x seeds) per row; *: the paired interval excludes 0")
         for key in ("topple", "topple_held"):
             t = r.get(key)
             if t:
-                lines.append(f"  {key:<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % of {t['pushed']}, "
-                             f"got up {100 * t['recovered']:.0f} % of those (in {t['time_to_recover_s']:.2f} s), "
+                lines.append(f"  {key:<16} {t['push_speed_mps']:g} m/s     fell {100 * t['fell']:.0f} % {interval(t, 'fell')} of {t['pushed']}, "
+                             f"got up {100 * t['recovered']:.0f} % {interval(t, 'recovered')} of those (in {t['time_to_recover_s']:.2f} s), "
                              f"resumed E_MPJPE {t['resumed_mpjpe_mm']:.1f} mm; fell before the push {100 * t['fell_before_push']:.0f} %")
         g = r.get(GET_UP)
         if g:
-            lines.append(f"  {GET_UP:<16} fallen starts got up {100 * g['got_up']:.0f} % of {g['episodes']} within {g['window_s']:g} s "
+            lines.append(f"  {GET_UP:<16} fallen starts got up {100 * g['got_up']:.0f} % {interval(g, 'got_up')} of {g['episodes']} within {g['window_s']:g} s "
                          f"(median {g['median_time_to_get_up_s']:.2f} s)")
         lines.append("")
     return "\n".join(lines)
@@ -329,23 +350,34 @@ def main(argv=None) -> int:
             meta.update(calibrated_on=units[0].name, calibration_fell=tried)
         topple_cfg = replace(topple_cfg, push_speed=push)
         doc["meta"]["topple"] = {**meta, "push_speed_mps": push}
-    for unit in units:
-        entry = {"nominal": unit.evaluate(base), "families": {}}
-        print(f"{unit.name}: nominal {100 * entry['nominal']['success']:.1f} %", flush=True)
+    first: dict = {}  # the first policy's episodes per (family, level): the others' paired differences are against it
+    for k, unit in enumerate(units):
+        nominal = unit.evaluate(base)
+        entry = {"nominal": nominal.aggregate, "families": {}}
+        mine = {("nominal", ""): nominal.episodes}
+        print(f"{unit.name}: nominal {100 * nominal.aggregate['success']:.1f} % {interval(nominal.aggregate)}", flush=True)
+
+        def record(family: str, level: str, result) -> None:
+            agg = dict(result.aggregate)
+            # paired on the same segments and seeds: the cost of the perturbation, and the gap to the first policy
+            agg["vs_nominal"] = paired_difference(result.episodes, nominal.episodes, "success")
+            if k and (family, level) in first:
+                agg["vs_first"] = {"policy": units[0].name, **paired_difference(result.episodes, first[family, level], "success")}
+            mine[family, level] = result.episodes
+            entry["families"].setdefault(family, {})[level] = agg
+            print(f"  {family} {level}: {100 * agg['success']:.1f} % {interval(agg)} / {agg['mpjpe_mm']:.1f} mm; "
+                  f"{_signed_pts(agg['vs_nominal'])} against nominal", flush=True)
+
         for family in physical:
-            levels = levels_of(family, args.level)
-            entry["families"][family] = {}
-            for level in levels:
-                agg = unit.evaluate(replace(base, perturbation=perturbation(family, level)))
-                entry["families"][family][level] = agg
-                print(f"  {family} {level}: {100 * agg['success']:.1f} % / {agg['mpjpe_mm']:.1f} mm", flush=True)
+            for level in levels_of(family, args.level):
+                record(family, level, unit.evaluate(replace(base, perturbation=perturbation(family, level))))
         if MODEL in families:
             if unit.other_model is None:
                 print(f"  model: {unit.name} has no way onto another model (an rgmt policy needs its ONNX export)", flush=True)
             else:
-                agg = unit.other_model(base)
-                entry["families"][MODEL] = {DEPLOY: agg}
-                print(f"  model deploy: {100 * agg['success']:.1f} % / {agg['mpjpe_mm']:.1f} mm", flush=True)
+                record(MODEL, DEPLOY, unit.other_model(base))
+        if k == 0:
+            first = mine
         if topple_cfg is not None:
             for key, cfg in (("topple", topple_cfg), ("topple_held", replace(topple_cfg, hold_reference=True))):
                 result = unit.topple(cfg)

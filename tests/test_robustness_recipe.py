@@ -32,6 +32,13 @@ def test_json_table_and_figure(robustness, tmp_path, capsys):
     assert doc["meta"]["families"]["friction"][DEPLOY] == "foot friction 0.3"
     assert doc["meta"]["commands"].startswith("clean")
     assert "latency" in (out / "table.txt").read_text() and (out / "robustness.png").stat().st_size > 0
+    # every row carries n and its interval, and the paired difference against its own nominal
+    n = entry["nominal"]["n"]
+    assert n >= 1 and len(entry["nominal"]["success_ci95"]) == 2
+    for levels in entry["families"].values():
+        for agg in levels.values():
+            assert agg["n"] == n and agg["vs_nominal"]["n"] == n and "vs_first" not in agg
+    assert "95 % CI" in (out / "table.txt").read_text() and f"n = {n} episodes" in (out / "table.txt").read_text()
     # --quick: the deploy level of each family asked for, one seed
     assert robustness.main(["--zero-policy", "--motions", str(lib), "--perturb", "sensor", "--quick", "--out", str(out)]) == 0
     doc = json.loads((out / "robustness.json").read_text())
@@ -123,3 +130,17 @@ def test_merge_joins_runs_per_policy(robustness, tmp_path):
     assert list(doc["policies"]["x"]["families"]) == ["push", "model"] and doc["policies"]["x"]["topple"]["fell"] == 1.0
     assert set(doc["meta"]["families"]) == {"push", "model"} and doc["meta"]["topple"]["push_speed_mps"] == 2.0
     assert (tmp_path / "both" / "robustness.png").stat().st_size > 0
+
+
+def test_a_second_policy_is_compared_with_the_first_on_the_same_segments(robustness, smoke_checkpoint, tmp_path):
+    lib = MotionLibrary.from_clips([stand_clip(1.0, name="a"), stand_clip(1.0, name="b")]).save(tmp_path / "stand.pt")
+    out = tmp_path / "two"
+    assert robustness.main(["--checkpoint", str(smoke_checkpoint), "--zero-policy", "--motions", str(lib), "--perturb", "friction",
+                            "--quick", "--segment-s", "0.5", "--out", str(out)]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    first, second = doc["policies"].values()
+    a, b = first["families"]["friction"][DEPLOY], second["families"]["friction"][DEPLOY]
+    assert "vs_first" not in a and b["vs_first"]["policy"] == next(iter(doc["policies"]))
+    assert b["vs_first"]["n"] == a["n"] == b["n"]
+    assert b["vs_first"]["difference"] == pytest.approx(b["success"] - a["success"])
+    assert " pts [" in (out / "table.txt").read_text()

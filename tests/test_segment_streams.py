@@ -120,3 +120,27 @@ def test_a_segment_scores_the_same_alone_in_a_larger_set_and_at_another_max_envs
         assert row == crowd[key], key
     for key, row in crowd.items():
         assert row == fives[key], key
+
+
+def test_a_peer_segment_meets_the_same_perturbations_alone_and_in_a_set():
+    """A peer in its own simulation under every deploy perturbation at once: pushes, randomised
+    models, latency, sensor offsets and command noise follow each segment's key too."""
+    from rgmt.evaluation import EvaluationConfig
+    from rgmt.evaluation.peers import evaluate_peer
+    from rgmt.evaluation.perturbations import COMBINED, perturbation
+    from tests.test_env import stand_clip
+    from tests.test_peer_perturbations import _Held
+
+    lib = MotionLibrary.from_clips([stand_clip(2.0, name=n) for n in ("a", "b", "c")])
+
+    def episodes(clips, max_envs):
+        cfg = EvaluationConfig(seeds=(0, 1), max_envs=max_envs, clips=tuple(clips), segment_s=0.6, perturbation=perturbation(COMBINED))
+        return {(e["clip"], e["start"], e["seed"]): e for e in evaluate_peer(_Held(), lib, cfg).episodes}
+
+    alone, crowd, pairs = episodes(["c"], 64), episodes(["a", "b", "c"], 64), episodes(["a", "b", "c"], 2)
+    assert set(alone) < set(crowd) and set(crowd) == set(pairs)
+    for key, row in alone.items():
+        assert row == crowd[key], key
+    for key, row in crowd.items():
+        assert row == pairs[key], key
+    assert len({round(r["mpjpe_mm_sum"], 9) for r in crowd.values()}) > 1  # the segments did meet different draws

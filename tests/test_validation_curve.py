@@ -93,6 +93,11 @@ def test_curves_run_on_clean_commands_whatever_the_run_trained_with(smoke_checkp
         mod.check_protocol(path, current, True, trained_command_noise=1.0)
     mod.check_protocol(path, current, True, trained_command_noise=0.0)  # measured clean anyway: recorded as such
     assert json.loads(path.read_text())["commands"] == mod.CLEAN
+    # rows measured before keyed streams (one generator per batch) do not extend under them
+    batch = tmp_path / "batch.json"
+    batch.write_text(json.dumps({k: v for k, v in current.items() if k != "streams"}))
+    with pytest.raises(SystemExit, match="streams: saved 'batch', now 'segment'"):
+        mod.check_protocol(batch, current, True)
 
 
 def mod_segments(clip):

@@ -27,6 +27,7 @@ from torchrl.envs.utils import step_mdp
 
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.evaluation.intervals import wilson
 from rgmt.evaluation.policies import RowInvariantPolicy
 from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments, protocol_configs
 from rgmt.motion.library import MotionLibrary
@@ -94,6 +95,7 @@ def summarise_get_up(rows: list[dict], cfg: GetUpConfig) -> dict:
     """Share of fallen starts that got up within the window, and their mean and median time to get up."""
     times = [r["time_to_get_up_s"] for r in rows if r["got_up"]]
     return {"episodes": len(rows), "got_up": len(times) / len(rows) if rows else float("nan"),
+            "got_up_ci95": list(wilson(len(times) / len(rows), len(rows))) if rows else [float("nan")] * 2,
             "time_to_get_up_s": float(np.mean(times)) if times else float("nan"),
             "median_time_to_get_up_s": float(np.median(times)) if times else float("nan"),
             "window_s": cfg.window_s, "seeds": list(cfg.seeds)}

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from rgmt.evaluation.falls import SEGMENT_KINDS
+from rgmt.evaluation.report import interval
 
 __all__ = ["SECTIONS", "BASELINE", "model_card", "markdown_tables", "kind_table", "held_out_subsets",
            "parse_card_notes", "write_card"]
@@ -90,8 +91,11 @@ def markdown_tables(metrics: Mapping, labels: Mapping[str, str] | None = None) -
             m = r["aggregate"] if s == "all" else r["subsets"].get(s)
             if m is None:
                 continue
-            lines.append(f"| {name} | {_pct(m['success'])} | {_pct(m['survival'])} | {m['mpjpe_mm']:.1f} | "
+            lines.append(f"| {name} | {_pct(m['success'])} {interval(m)} | {_pct(m['survival'])} | {m['mpjpe_mm']:.1f} | "
                          f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
+        m = first["aggregate"] if s == "all" else first["subsets"].get(s) or {}
+        if m.get("n"):
+            lines += ["", f"n = {m['n']} episodes (segments x seeds) per policy; [lo-hi]: the 95 % Wilson interval of success."]
         lines += ["", *kind_table(policies, s)]
     return "\n".join(lines)
 
@@ -253,7 +257,9 @@ def _summary(metrics, held, runs, notes) -> list[str]:
                    + " / ".join(f"{_metric(r[n], subset)['mpjpe_mm']:.1f}" for n in others) + " mm")
     else:
         against = f"; E_MPJPE {m['mpjpe_mm']:.1f} mm"
-    return [*lines, "", f"**Measured** {where}: it completes {_pct(m['success'])} of the segments without a fall{against}."]
+    ci = interval(m)
+    ci = f" (95 % interval {ci[1:-1].replace('-', ' to ')} %, n = {m['n']})" if ci and m.get("n") else ""
+    return [*lines, "", f"**Measured** {where}: it completes {_pct(m['success'])}{ci} of the segments without a fall{against}."]
 
 
 def _segment_s(metrics: Mapping) -> float:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 from rgmt.errors import FileError, MissingFileError
+from rgmt.evaluation.intervals import paired_difference
 from rgmt.evaluation.rollout import METRICS, EvaluationResult
 
 
@@ -27,7 +28,7 @@ CSV_FIELDS = ("policy", "level", "name", "subset", "clips", "segments", "seeds",
 ) + ("n",) + tuple(f"{m}_ci95_{end}" for m in ("success", "survival", "mpjpe_mm") for end in ("lo", "hi"))
 
 
-def _flat(m: Mapping) -> dict:
+def flat_intervals(m: Mapping) -> dict:
     """An aggregate with its ``*_ci95`` pairs as ``*_ci95_lo`` / ``*_ci95_hi`` columns."""
     out = dict(m)
     for k, v in m.items():
@@ -42,10 +43,10 @@ def _num(x: float, fmt: str) -> str:
 
 def result_rows(policy: str, result: EvaluationResult) -> list[dict]:
     """Flat rows (per clip, per subset, all) for CSV files and dataframes."""
-    rows = [dict(policy=policy, level="clip", name=c["clip"], **{k: v for k, v in _flat(c).items() if k in CSV_FIELDS[3:]})
+    rows = [dict(policy=policy, level="clip", name=c["clip"], **{k: v for k, v in flat_intervals(c).items() if k in CSV_FIELDS[3:]})
             for c in result.per_clip]
-    rows += [dict(policy=policy, level="subset", name=s, subset=s, **_flat(v)) for s, v in result.subsets.items()]
-    rows.append(dict(policy=policy, level="all", name="all", **_flat(result.aggregate)))
+    rows += [dict(policy=policy, level="subset", name=s, subset=s, **flat_intervals(v)) for s, v in result.subsets.items()]
+    rows.append(dict(policy=policy, level="all", name="all", **flat_intervals(result.aggregate)))
     return rows
 
 
@@ -53,7 +54,8 @@ def write_metrics(out_dir: str | Path, results: Mapping[str, EvaluationResult], 
     """``DIR/metrics.json`` (everything, per policy) and ``DIR/metrics.csv`` (per clip/subset/all)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"info": dict(info or {}), "policies": {name: r.to_dict() for name, r in results.items()}}
+    doc = {"info": dict(info or {}), "policies": {name: r.to_dict() for name, r in results.items()},
+           "paired_against_first": paired_differences(results)}
     js = out / "metrics.json"
     js.write_text(json.dumps(doc, indent=2))
     cs = out / "metrics.csv"
@@ -71,6 +73,38 @@ def interval(m: Mapping, key: str = "success", scale: float = 100.0, fmt: str = 
     if not ci or any(v is None or math.isnan(v) for v in ci):
         return ""
     return f"[{format(scale * ci[0], fmt)}-{format(scale * ci[1], fmt)}]"
+
+
+def paired_differences(results: Mapping[str, EvaluationResult], keys=("success", "mpjpe_mm")) -> dict[str, dict]:
+    """Every policy after the first against the first, on the episodes both were scored on
+    (:func:`rgmt.evaluation.intervals.paired_difference`): ``{name: {key: {difference, ci95, n, ...}}}``."""
+    names = list(results)
+    if len(names) < 2:
+        return {}
+    ref = results[names[0]].episodes
+    return {n: {k: paired_difference(results[n].episodes, ref, k) for k in keys} for n in names[1:]}
+
+
+def paired_table(results: Mapping[str, EvaluationResult]) -> str:
+    """The paired differences as text: "A - B" per key with its 95 % interval, and whether it excludes 0."""
+    diffs = paired_differences(results)
+    if not diffs:
+        return ""
+    first = next(iter(results))
+    lines = [f"paired differences against {first} on the same segments and seeds (95 % bootstrap over segments)"]
+    for name, d in diffs.items():
+        s, e = d["success"], d["mpjpe_mm"]
+        lines.append(f"  {name} - {first}: success {_signed(100 * s['difference'], '.1f')} pts "
+                     f"[{_signed(100 * s['ci95'][0], '.1f')}, {_signed(100 * s['ci95'][1], '.1f')}]"
+                     f"{' *' if s['excludes_zero'] else ''}; E_MPJPE {_signed(e['difference'], '.1f')} mm "
+                     f"[{_signed(e['ci95'][0], '.1f')}, {_signed(e['ci95'][1], '.1f')}]{' *' if e['excludes_zero'] else ''} "
+                     f"(n = {s['n']})")
+    lines.append("  *: the interval excludes 0")
+    return "\n".join(lines)
+
+
+def _signed(x: float, fmt: str) -> str:
+    return "nan" if x is None or math.isnan(x) else format(x, "+" + fmt)
 
 
 def table_a(results: Mapping[str, EvaluationResult], subsets: list[str] | None = None) -> str:

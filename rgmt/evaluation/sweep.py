@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Sequence
 
 from rgmt.evaluation.peers.base import evaluate_peer
+from rgmt.evaluation.report import flat_intervals
 from rgmt.evaluation.rollout import METRICS, EvaluationConfig, evaluate
 
 PAPER_LEVELS = (0.0, 1.0, 2.0, 5.0, 10.0, 15.0)  # 0 … 1500 %
@@ -48,17 +49,19 @@ def noise_sweep(policies: Sequence, library, levels: Sequence[float] = PAPER_LEV
 def write_sweep_csv(rows: list[dict], path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fields = ["policy", "level", "percent", "clips"] + [x for m in METRICS for x in (m, m + "_std")]
+    fields = ["policy", "level", "percent", "clips"] + [x for m in METRICS for x in (m, m + "_std")] + ["n"] + [
+        f"{m}_ci95_{end}" for m in ("success", "survival", "mpjpe_mm") for end in ("lo", "hi")]
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
-        w.writerows(rows)
+        w.writerows(flat_intervals(r) for r in rows)
     return path
 
 
 def plot_sweep(rows: list[dict], path: str | Path, metrics: Sequence[str] = ("success", "survival", "mpjpe_mm", "vel_mm_per_frame", "acc_mm_per_frame2"),
                title: str = "") -> Path:
-    """Each metric against the noise level (%), one line per policy, ± std over seeds shaded."""
+    """Each metric against the noise level (%), one line per policy, its 95 % interval shaded
+    (± std over seeds where it has none)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -71,9 +74,14 @@ def plot_sweep(rows: list[dict], path: str | Path, metrics: Sequence[str] = ("su
             x = [r["percent"] for r in pts]
             scale = 100.0 if m in ("success", "survival") else 1.0
             y = [scale * r[m] for r in pts]
-            s = [scale * r.get(m + "_std", 0.0) for r in pts]
             ax.plot(x, y, marker="o", label=name)
-            ax.fill_between(x, [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)], alpha=0.15)
+            ci = [r.get(m + "_ci95") for r in pts]
+            if all(c is not None and all(v == v for v in c) for c in ci):  # the 95 % interval where there is one
+                lo, hi = [scale * c[0] for c in ci], [scale * c[1] for c in ci]
+            else:  # else ± std over seeds
+                s = [scale * r.get(m + "_std", 0.0) for r in pts]
+                lo, hi = [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)]
+            ax.fill_between(x, lo, hi, alpha=0.15)
         ax.set_xlabel("command noise level (% of Table I)")
         ax.set_ylabel(_LABELS.get(m, m))
         ax.grid(alpha=0.3)

@@ -38,6 +38,7 @@ from torch import Tensor
 
 from rgmt.envs.streams import KeyedStreams, segment_keys
 from rgmt.evaluation import metrics
+from rgmt.evaluation.intervals import wilson
 from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments
 from rgmt.math.quaternion import quat_yaw
 from rgmt.motion.library import MotionLibrary
@@ -180,7 +181,10 @@ def summarise_topple(rows: list[dict], cfg: ToppleConfig) -> dict:
             "recovered_of_pushed": len(up) / len(pushed) if pushed else float("nan"),
             "time_to_recover_s": mean([r["time_to_get_up_s"] for r in up]),
             "resumed_mpjpe_mm": mean([r["resumed_mpjpe_mm"] for r in up]),
-            "push_speed_mps": cfg.push_speed, "push_at_s": cfg.push_at_s, "get_up_within_s": cfg.get_up_within_s}
+            "push_speed_mps": cfg.push_speed, "push_at_s": cfg.push_at_s, "get_up_within_s": cfg.get_up_within_s,
+            # Wilson 95 % intervals, each over the episodes its share counts
+            "fell_ci95": list(wilson(len(fell) / len(pushed), len(pushed))) if pushed else [float("nan")] * 2,
+            "recovered_ci95": list(wilson(len(up) / len(fell), len(fell))) if fell else [float("nan")] * 2}
 
 
 def topple_segments(library: MotionLibrary, cfg: ToppleConfig) -> list[Segment]:

@@ -134,12 +134,13 @@ class CommandNoise(RootOnlyOutputs, SeededNoise, Transform):
         self.__dict__["_offset"] = self._redraw_rows(self.__dict__["_offset"], batch, self.scale.numel(), like, rows)
 
     # ------------------------------------------------------------------ data
-    def noisy(self, command: torch.Tensor, batch_dims: int) -> torch.Tensor:
-        """``command`` [*batch, ..., D] with jitter and the per-episode offsets added."""
+    def noisy(self, command: torch.Tensor, batch_dims: int, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """``command`` [*batch, ..., D] with jitter and the per-episode offsets added; ``rows``:
+        with keyed streams, the env rows ``command`` holds (None: every row)."""
         out = command
         scale = self.scale.to(device=command.device, dtype=command.dtype)
         if self.level != 0.0:
-            out = self._add_uniform(out, scale * self.level)
+            out = self._add_uniform(out, scale * self.level, rows)
         c = self.__dict__["_offset"]
         if self.offset_level != 0.0 and c is not None:
             extra = command.ndim - batch_dims - 1

@@ -123,9 +123,10 @@ class SeededNoise:
         u = torch.empty(shape, device=like.device, dtype=like.dtype)
         return u.uniform_(-1.0, 1.0, generator=self._generator(like.device))
 
-    def _add_uniform(self, x: torch.Tensor, half_width: torch.Tensor) -> torch.Tensor:
-        """``x + half_width · U(-1, 1)`` (``half_width`` broadcast over ``x``), in two passes."""
-        u = self._uniform(x.shape, x)
+    def _add_uniform(self, x: torch.Tensor, half_width: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """``x + half_width · U(-1, 1)`` (``half_width`` broadcast over ``x``), in two passes;
+        ``rows``: with keyed streams, the env rows ``x`` holds (None: all)."""
+        u = self._uniform(x.shape, x, rows)
         return torch.addcmul(x, u, half_width, out=u)
 
     def _redraw_rows(self, current: torch.Tensor | None, batch: torch.Size, width: int, like: torch.Tensor,

@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 import torch
 
+from rgmt.envs.streams import KeyedStreams, segment_keys
 from rgmt.envs.terminations import fell
 from rgmt.evaluation import metrics
 from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, plan_segments, resolve_config, summarise
@@ -65,14 +66,15 @@ class ReferenceFrames:
     frame: np.ndarray | None = None
 
     @classmethod
-    def gather(cls, library: MotionLibrary, clip: torch.Tensor, frame: torch.Tensor, noise=None) -> "ReferenceFrames":
-        """Frames ``frame`` of clips ``clip`` (clamped to each clip); ``noise`` a CommandNoise for g_t."""
+    def gather(cls, library: MotionLibrary, clip: torch.Tensor, frame: torch.Tensor, noise=None, rows=None) -> "ReferenceFrames":
+        """Frames ``frame`` of clips ``clip`` (clamped to each clip); ``noise`` a CommandNoise for g_t
+        (``rows``: the episodes these are, for its keyed streams)."""
         f = library.get(clip, frame, keys=("root_pos", "root_quat", "joint_pos", "joint_vel", "command", "body_pos_w",
                                            "body_lin_vel_w", "body_ang_vel_w"))
         root = library.body_names.index(g1.ROOT_BODY)
         command = f["command"]
         if noise is not None and noise.level != 0.0:
-            command = noise.noisy(command, 1)
+            command = noise.noisy(command, 1, rows)
         np64 = lambda x: x.detach().cpu().numpy().astype(np.float64)  # noqa: E731
         return cls(np64(f["root_pos"]), np64(f["root_quat"]), np64(f["body_lin_vel_w"][:, root]), np64(f["body_ang_vel_w"][:, root]),
                    np64(f["joint_pos"]), np64(f["joint_vel"]), np64(command), np64(f["body_pos_w"]),
@@ -213,6 +215,14 @@ def _unstable(data: mujoco.MjData) -> bool:
 
 
 @torch.no_grad()
+def pad_rows(x: np.ndarray, rows: int = 16) -> np.ndarray:
+    """``x`` [R, ...] padded with its last row to at least ``rows`` rows (a multiple of it): a
+    policy's output for a row then does not depend on how many episodes are still running beside
+    it (CPU kernels take another path for a handful of rows; :class:`rgmt.evaluation.policies.RowInvariantPolicy`)."""
+    m = max(rows, -(-len(x) // rows) * rows)
+    return x if m == len(x) else np.concatenate([x, np.repeat(x[-1:], m - len(x), axis=0)])
+
+
 def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], seed: int, noise_level: float, progress: bool,
                      perturbation=None, probe=None) -> list[dict]:
     """Roll one batch of segments (one MjData each) and return per-episode metric sums and counts,
@@ -232,6 +242,9 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
     kp = [names.index(b) for b in g1.KEYPOINT_BODIES]
     root = names.index(g1.ROOT_BODY)
     noise = CommandNoise(noise_level, seed=seed) if noise_level else None
+    keys = segment_keys([library.clip_names[s.clip] for s in segs], [s.start for s in segs], [s.steps for s in segs], seed)
+    if noise is not None:  # each segment's noise from its own stream, as in rgmt's evaluator
+        noise.set_streams(KeyedStreams(keys).child("command_noise"))
 
     datas = [mujoco.MjData(model) for _ in range(n)]
     qpos, qvel = peer.start_state(ReferenceFrames.gather(library, clip, start))
@@ -239,7 +252,7 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
         d.qpos[:], d.qvel[:] = qp, qv
         mujoco.mj_forward(model, d)
     peer.reset(n)
-    cond = PeerConditions(peer, perturbation, n, seed, qpos, qvel) if perturbation is not None else None
+    cond = PeerConditions(peer, perturbation, n, seed, qpos, qvel, keys=keys) if perturbation is not None else None
 
     root_id = int(ids[root])
 
@@ -273,7 +286,7 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
                 for i in rows if kick is not None else ():
                     datas[i].qvel[:6] += kick[i].numpy()
             idx = torch.from_numpy(rows).to(library.device)
-            ref = ReferenceFrames.gather(library, clip[idx], frame[idx], noise)
+            ref = ReferenceFrames.gather(library, clip[idx], frame[idx], noise, rows=torch.from_numpy(rows))
             ref_obs = peer.reference_observation(ref)
             for _ in range(peer.policy_per_reference):
                 qp = np.stack([datas[i].qpos for i in rows])

@@ -33,6 +33,7 @@ import torch
 
 from rgmt.envs.config import G1TrackingEnvConfig
 from rgmt.envs.randomization import draw_model_randomization
+from rgmt.envs.streams import KeyedStreams
 from rgmt.evaluation.perturbations import NEVER, Perturbation
 from rgmt.robot import g1
 from rgmt.transforms.observation_noise import ObservationNoiseConfig
@@ -69,7 +70,7 @@ class _ModelSwap:
 
     FIELDS = ("geom_friction", "geom_priority", "body_mass", "body_ipos", "actuator_gainprm", "actuator_biasprm", "actuator_forcerange")
 
-    def __init__(self, model: mujoco.MjModel, randomizes: dict, n: int, generator: torch.Generator):
+    def __init__(self, model: mujoco.MjModel, randomizes: dict, n: int, generator: torch.Generator | None = None, streams=None):
         from rgmt.envs.config import DomainRandomizationConfig
 
         self.model = model
@@ -81,7 +82,7 @@ class _ModelSwap:
         torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, g1.ANCHOR_BODY)
         if torso < 0:
             raise ValueError(f"the peer's model has no body {g1.ANCHOR_BODY!r} for a payload or COM offset")
-        p = draw_model_randomization(cfg, n, model.nbody, model.nu, feet, torso, generator)
+        p = draw_model_randomization(cfg, n, model.nbody, model.nu, feet, torso, generator, streams)
         self.values = [dict() for _ in range(n)]
         np64 = lambda x: x.detach().cpu().numpy().astype(np.float64)  # noqa: E731
         for i, v in enumerate(self.values):
@@ -124,7 +125,11 @@ class PeerConditions:
     """One perturbation on one batch of ``n`` peer episodes (see the module docstring); the peer
     evaluator calls :meth:`read`, :meth:`send`, :meth:`physics` and :meth:`after_frame`."""
 
-    def __init__(self, peer, perturbation: Perturbation, n: int, seed: int, start_qpos: np.ndarray, start_qvel: np.ndarray):
+    def __init__(self, peer, perturbation: Perturbation, n: int, seed: int, start_qpos: np.ndarray, start_qvel: np.ndarray,
+                 keys: torch.Tensor | None = None):
+        """``keys``: the episodes' segment keys (:func:`rgmt.envs.streams.segment_keys`); every draw
+        then comes from each episode's own stream, as in rgmt's evaluator. None: one seeded
+        generator for the batch."""
         from rgmt.evaluation.rollout import EvaluationConfig
         from rgmt.training.environment import evaluation_env_config
 
@@ -133,23 +138,28 @@ class PeerConditions:
         knobs = perturbation.apply_evaluation(EvaluationConfig())
         generator = torch.Generator().manual_seed(int(seed))
         rng = np.random.default_rng(int(seed))
+        self.streams = None if keys is None else KeyedStreams(keys.cpu(), "peer")
+        st = self.streams
         per_step = peer.reference_dt / peer.policy_dt  # policy periods per 20 ms control step
         model_fields = {k: v for k, v in perturbation.randomizes.items() if not k.startswith("push_")}
-        self.swap = _ModelSwap(peer.model, model_fields, n, generator) if model_fields else None
+        self.swap = (_ModelSwap(peer.model, model_fields, n, None if st else generator, st.child("model") if st else None)
+                     if model_fields else None)
         dr = env.domain_randomization
         self.push_bound = None
         if dr.enabled and tuple(dr.push_interval_s) != NEVER:
             self.push_interval = tuple(dr.push_interval_s)
             self.push_bound = np.array(tuple(dr.push_lin_vel) + tuple(dr.push_ang_vel))
-            self.push_timer = rng.uniform(*self.push_interval, n)
+            self.push_timer = self._uniform("push_timer", (), None, *self.push_interval) if st else rng.uniform(*self.push_interval, n)
         lo, hi = (int(v) for v in env.action_delay_steps)
-        self.action_delay = np.round(rng.integers(lo, hi + 1, n) * per_step).astype(int)
+        drawn = st.child("action_delay").randint(lo, hi + 1).numpy() if st else rng.integers(lo, hi + 1, n)
+        self.action_delay = np.round(drawn * per_step).astype(int)
         # sensor-to-torque latency (env.physics_delay_steps, rgmt's physics steps) in the peer's own
         # physics steps: whole policy periods join the action delay, the rest splits a period
         self.physics_late = np.zeros(n, dtype=int)
         plo, phi = (int(v) for v in env.physics_delay_steps)
         if phi > 0:
-            late = np.round(rng.integers(plo, phi + 1, n) * g1.PHYSICS_DT / peer.physics_dt).astype(int)
+            drawn = st.child("physics_delay").randint(plo, phi + 1).numpy() if st else rng.integers(plo, phi + 1, n)
+            late = np.round(drawn * g1.PHYSICS_DT / peer.physics_dt).astype(int)
             periods, self.physics_late = np.divmod(late, peer.decimation)
             self.action_delay = self.action_delay + periods
         self.observation_delay = int(round(knobs.observation_delay_steps * per_step))
@@ -164,7 +174,10 @@ class PeerConditions:
         self.offsets = None
         if level:
             o = ObservationNoiseConfig()
-            u = lambda b, *shape: rng.uniform(-1.0, 1.0, shape) * b * level  # noqa: E731
+            if st:
+                u = lambda b, *shape: self._uniform("sensor_offsets", shape[1:], None, -1.0, 1.0) * b * level  # noqa: E731
+            else:
+                u = lambda b, *shape: rng.uniform(-1.0, 1.0, shape) * b * level  # noqa: E731
             self.offsets = {"joint": u(o.offset_joint_pos, n, g1.NUM_JOINTS), "gyro": u(o.offset_ang_vel, n, 3),
                             "tilt": _tilt(u(o.offset_gravity, n), u(o.offset_gravity, n))}
         self.pushed = np.zeros(n, dtype=int)
@@ -207,10 +220,24 @@ class PeerConditions:
         if self.push_bound is None:
             return
         self.push_timer[rows] -= self.peer.reference_dt
-        for i in rows[self.push_timer[rows] <= 0]:
+        due = rows[self.push_timer[rows] <= 0]
+        if self.streams is not None and due.size:  # each episode's pushes from its own stream
+            kicks = self._uniform("push", (6,), due, -1.0, 1.0)
+            timers = self._uniform("push_timer", (), due, *self.push_interval)
+            for j, i in enumerate(due):
+                datas[i].qvel[:6] += kicks[j] * self.push_bound
+                self.push_timer[i] = timers[j]
+                self.pushed[i] += 1
+            return
+        for i in due:
             datas[i].qvel[:6] += self.rng.uniform(-1.0, 1.0, 6) * self.push_bound
             self.push_timer[i] = self.rng.uniform(*self.push_interval)
             self.pushed[i] += 1
+
+    def _uniform(self, name: str, shape: tuple, rows, lo: float, hi: float) -> np.ndarray:
+        """U(lo, hi) [len(rows) or n, *shape] from the stream ``name`` of the episodes ``rows``."""
+        idx = None if rows is None else torch.as_tensor(np.asarray(rows), dtype=torch.long)
+        return lo + (hi - lo) * self.streams.child(name).uniform(tuple(shape), idx, dtype=torch.float64).numpy()
 
     def close(self) -> None:
         """Give the shared model back its own values."""

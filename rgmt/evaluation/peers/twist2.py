@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from rgmt.deploy.npmath import quat_apply_inverse
-from rgmt.evaluation.peers.base import Peer, PeerError, ReferenceFrames, pd_actuated_model
+from rgmt.evaluation.peers.base import Peer, PeerError, ReferenceFrames, pad_rows, pd_actuated_model
 from rgmt.robot import g1
 
 __all__ = ["Twist2", "Twist2Config", "Twist2Observation", "roll_pitch_from_quat", "roll_pitch_from_gravity"]
@@ -234,7 +234,8 @@ class Twist2(Peer):
 
     def act(self, rows: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, reference_obs: np.ndarray) -> np.ndarray:
         obs = self.obs(rows, qpos, qvel, reference_obs)
-        (raw,) = self.session.run([self._out], {self._in: obs})
+        (raw,) = self.session.run([self._out], {self._in: pad_rows(obs)})
+        raw = raw[: len(obs)]
         self.obs.push(rows, obs, raw)
         c = self.config
         return self.pose_ctrl(self.obs.default_q + c.action_scale * np.clip(raw, -c.action_clip, c.action_clip))
