@@ -300,6 +300,8 @@ def cmd_status(args, plan, folder, run) -> int:
 
     ckpt = committed_checkpoint(folder) if source == folder / RESUME else load_checkpoint(source)
     print(f"resumes from {source}: {json.dumps(checkpoint_state(ckpt))}")
+    for a in plan.get("amendments", []):
+        print(f"amended from iteration {a['iteration']}: {' '.join(a['flags'])} ({a['why'][:100]}{'...' if len(a['why']) > 100 else ''})")
     committed = folder / STATE
     if committed.is_file():
         print(f"committed: {committed.read_text().strip()}")

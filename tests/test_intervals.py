@@ -70,3 +70,18 @@ def test_every_evaluation_aggregate_carries_n_and_its_intervals():
     assert agg["success_ci95"][0] <= agg["success"] <= agg["success_ci95"][1]
     assert len(agg["mpjpe_mm_ci95"]) == 2
     assert all(c["n"] == 4 and "success_ci95" in c for c in r.per_clip)
+
+
+def test_a_deterministic_peers_repeated_seeds_are_not_counted_as_evidence():
+    """Without noise a peer's later seeds copy its first: they stay in the rows (per-seed tables
+    need them) but not in ``n``, so its interval is as wide as its segments warrant."""
+    from rgmt.evaluation import EvaluationConfig
+    from rgmt.evaluation.peers import evaluate_peer
+    from rgmt.motion import MotionLibrary
+    from tests.test_env import stand_clip
+    from tests.test_peer_perturbations import _Held
+
+    lib = MotionLibrary.from_clips([stand_clip(2.0)])
+    one = evaluate_peer(_Held(), lib, EvaluationConfig(seeds=(0,), segment_s=0.5)).aggregate
+    three = evaluate_peer(_Held(), lib, EvaluationConfig(seeds=(0, 1, 2), segment_s=0.5)).aggregate
+    assert one["n"] == three["n"] == 4 and three["success_ci95"] == one["success_ci95"]

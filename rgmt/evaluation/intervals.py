@@ -80,13 +80,15 @@ def _ratio_parts(groups: list[list[dict]], key: str) -> tuple[np.ndarray, np.nda
 def episode_intervals(episodes: list[dict], errors=("mpjpe_mm",), samples: int = BOOTSTRAP_SAMPLES) -> dict:
     """``n`` and the 95 % intervals of success, survival and ``errors`` for a set of episode rows
     (the evaluator's: ``success``, ``frames``, ``steps``, ``<error>_sum`` / ``_count``), pooled over
-    the episodes, as ``{"n": .., "success_ci95": [lo, hi], ...}``."""
-    n = len(episodes)
+    the episodes, as ``{"n": .., "success_ci95": [lo, hi], ...}``. Episodes marked ``repeat_of``
+    (a deterministic peer's later seeds, copies of its first) are not counted in ``n``."""
+    fresh = [e for e in episodes if "repeat_of" not in e]
+    n = len(fresh)
     out: dict = {"n": n}
     if n == 0:
         return out
-    success = float(np.mean([bool(e["success"]) for e in episodes]))
-    survival = float(np.mean([e["frames"] / max(1, e["steps"]) for e in episodes]))
+    success = float(np.mean([bool(e["success"]) for e in fresh]))
+    survival = float(np.mean([e["frames"] / max(1, e["steps"]) for e in fresh]))
     out["success_ci95"] = list(wilson(success, n))
     out["survival_ci95"] = list(wilson(survival, n))
     groups = list(_by_segment(episodes).values())

@@ -363,7 +363,7 @@ def evaluate_peer(
     first: list[dict] | None = None
     for seed in cfg.seeds:
         if level == 0.0 and pert is None and first is not None:  # deterministic: the same rollouts for every seed
-            episodes += [dict(e, seed=int(seed)) for e in first]
+            episodes += [dict(e, seed=int(seed), repeat_of=int(cfg.seeds[0])) for e in first]  # not new evidence: n counts them once
             continue
         rows: list[dict] = []
         for i in range(0, len(segs), cfg.max_envs):
