@@ -343,7 +343,7 @@ def cmd_figure(args, plan, folder, run) -> int:
                     ax.axhline(100 * b[key], ls="--", lw=1, color=f"C{i + 1}", label=name)
             its = [row["iteration"] for row in rows]
             for a in plan.get("amendments", []):  # where the method changed
-                if its and its[0] <= a["iteration"]:
+                if its and its[0] <= a["iteration"] <= its[-1]:  # inside the curve: no marker extrapolated past its rows
                     at = float(np.interp(a["iteration"], its, [row[x] for row in rows]))
                     ax.axvline((at - offset) * scale, color="0.4", ls=":", lw=1)
             ax.set_ylim(-2, 102)

@@ -26,7 +26,9 @@ def worst_episodes(result: EvaluationResult, k: int) -> list[dict]:
 def record_worst(policy, library, env_config, transforms_config, result: EvaluationResult, out_dir, k: int = 3,
                  max_steps: int = 500, device: str = "cpu") -> list[Path]:
     """Render the ``k`` worst episodes (robot and reference ghost) to ``out_dir/<clip>_<start>.mp4``."""
-    from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config
+    from rgmt.envs.streams import KeyedStreams, segment_keys
+    from rgmt.evaluation.policies import RowInvariantPolicy
+    from rgmt.training.environment import evaluation_env_config, make_env, nominal_transforms_config, use_streams
     from rgmt.viz.render import gl_available, gl_unavailable_reason, record_rollout
 
     if not gl_available():
@@ -35,10 +37,12 @@ def record_worst(policy, library, env_config, transforms_config, result: Evaluat
     paths = []
     for e in worst_episodes(result, k):
         env = make_env(library, 1, evaluation_env_config(env_config), nominal_transforms_config(transforms_config), device=device, seed=e["seed"])
+        # the episode's own streams and a padded batch, as the evaluator rolled it (rgmt.evaluation.rollout)
+        use_streams(env, KeyedStreams(segment_keys([e["clip"]], [e["start"]], [e["steps"]], e["seed"], device=env.base_env.device)))
         start = {"reset_clip": e["clip_index"], "reset_frame": e["start"]}
         path = out / f"{e['clip'][:40]}_{e['start']:05d}.mp4"
         try:
-            record_rollout(env, policy, steps=min(e["steps"], max_steps), path=path, start=start)
+            record_rollout(env, RowInvariantPolicy(policy), steps=min(e["steps"], max_steps), path=path, start=start)
         finally:
             env.close()
         paths.append(path)
