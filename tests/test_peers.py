@@ -350,7 +350,9 @@ def test_evaluator_peer_row_has_every_metric(twist2, tmp_path):
     assert r.aggregate["success"] == 1.0 and 0 < r.aggregate["mpjpe_mm"] < 100 and r.aggregate["acc_mm_per_frame2"] > 0
     assert all(e["frames"] == e["steps"] == 50 for e in r.episodes)  # 1 s on the 50 Hz grid
     a, b = ([e for e in r.episodes if e["seed"] == s] for s in (0, 1))
-    assert [dict(e, seed=0) for e in b] == a  # no noise: the same rollout for every seed
+    # no noise: the same rollout for every seed, marked as a repeat (not counted in n)
+    assert [dict({k: v for k, v in e.items() if k != "repeat_of"}, seed=0) for e in b] == a
+    assert all(e["repeat_of"] == 0 for e in b) and r.aggregate["n"] == len(a)
     assert r.meta["peer"] == "twist2" and r.meta["bodies_not_in_peer_model"] == []
 
     zero = evaluate(ZeroResidualPolicy(), lib, G1TrackingEnvConfig(), TransformsConfig(), cfg, subsets=subsets)

@@ -31,7 +31,7 @@ import numpy as np
 from rgmt.deploy.mujoco_runner import OnnxTracker, default_model_path, offline_commands
 from rgmt.deploy.reference import ReferenceClip, load_reference
 from rgmt.deploy.safety import SafetyConfig, SafetySupervisor, ramp_targets
-from rgmt.deploy.unitree import G1_MOTOR_JOINTS, RobotError
+from rgmt.deploy.unitree import G1_MOTOR_JOINTS, RobotError, exit_without_sdk_teardown
 
 log = logging.getLogger("rgmt.deploy.controller")
 
@@ -394,4 +394,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_without_sdk_teardown(main())

@@ -380,4 +380,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from rgmt.deploy.unitree import exit_without_sdk_teardown
+
+    exit_without_sdk_teardown(main())  # the SDK's C++ teardown can abort a finished run (see there)

@@ -23,7 +23,10 @@ Motor ``i`` of the G1 (29 DoF, HG messages) is joint ``G1_MOTOR_JOINTS[i]``; a p
 
 from __future__ import annotations
 
+import logging
+import os
 import socket
+import sys
 import time
 import zlib
 from dataclasses import dataclass
@@ -214,3 +217,14 @@ def command_crc(q_target_motor_order) -> int:
     """CRC-32 of a command's ``q_target`` as float32 in motor order: how a log names one command
     (the controller's log and the simulated robot's arrival log are matched by it)."""
     return zlib.crc32(np.asarray(q_target_motor_order, dtype=np.float32).tobytes())
+
+
+def exit_without_sdk_teardown(rc: int) -> None:
+    """Flush and leave without running the SDK's C++ destructors. Tearing down a DDS reader while
+    its listener thread still runs a callback aborts in cyclonedds-cxx (``prevent_callbacks``:
+    eclipse-cyclonedds/cyclonedds-cxx issues 81 and 103), which turned a finished run's status 0
+    into SIGABRT about once in a full test suite here. Everything the run reports is written by now."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    logging.shutdown()
+    os._exit(rc)

@@ -91,7 +91,8 @@ def markdown_tables(metrics: Mapping, labels: Mapping[str, str] | None = None) -
             m = r["aggregate"] if s == "all" else r["subsets"].get(s)
             if m is None:
                 continue
-            lines.append(f"| {name} | {_pct(m['success'])} {interval(m)} | {_pct(m['survival'])} | {m['mpjpe_mm']:.1f} | "
+            ci = interval(m)
+            lines.append(f"| {name} | {_pct(m['success'])}{' ' + ci if ci else ''} | {_pct(m['survival'])} | {m['mpjpe_mm']:.1f} | "
                          f"{m['mpkpe_mm']:.0f} | {m['heading_deg']:.1f} |")
         m = first["aggregate"] if s == "all" else first["subsets"].get(s) or {}
         if m.get("n"):
