@@ -26,10 +26,10 @@ from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.envs.utils import step_mdp
 
 from rgmt.envs.config import G1TrackingEnvConfig
-from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.envs.streams import KeyedStreams
 from rgmt.evaluation.intervals import wilson
 from rgmt.evaluation.policies import RowInvariantPolicy
-from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments, protocol_configs
+from rgmt.evaluation.rollout import EvaluationConfig, Segment, keys_of, plan_segments, protocol_configs
 from rgmt.motion.library import MotionLibrary
 from rgmt.training.environment import make_env, use_streams
 
@@ -67,9 +67,7 @@ def _roll(policy, library: MotionLibrary, segs: list[Segment], env_cfg, tcfg, de
     base.set_recovery_scale(1.0)
     dev = base.device
     # each start's fall (tilt, joints, drop) and noise from its own stream: the same in any batch
-    names = library.clip_names
-    use_streams(env, KeyedStreams(segment_keys([names[s.clip] for s in segs], [s.start for s in segs],
-                                               [s.steps for s in segs], seed, device=dev)))
+    use_streams(env, KeyedStreams(keys_of(segs, library, seed, device=dev)))
     policy = RowInvariantPolicy(policy)
     up_at = torch.full((n,), -1, dtype=torch.long, device=dev)  # control steps to get up; -1: not (yet)
     try:

@@ -83,6 +83,13 @@ class Segment:
     steps: int  # control steps tracked (frames start+1 .. start+steps)
 
 
+def keys_of(segs: list[Segment], library: MotionLibrary, seed: int, device=None):
+    """The segments' random-stream keys (:func:`rgmt.envs.streams.segment_keys`): by clip name,
+    start and length, so a segment's draws are its own in any motion set or batch."""
+    names = library.clip_names
+    return segment_keys([names[s.clip] for s in segs], [s.start for s in segs], [s.steps for s in segs], seed, device=device)
+
+
 def plan_segments(library: MotionLibrary, segment_s: float, max_per_clip: int | None = None,
                   clips: tuple[int, ...] | None = None) -> list[Segment]:
     """Consecutive equal segments covering every clip (or those in ``clips``) from its first to its last frame."""
@@ -138,9 +145,7 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
     dev = base.device
     # every draw a segment makes comes from its own stream (clip, start, length, seed), and the
     # policy sees batches of at least 16 rows: a segment scores the same in any batch
-    names = library.clip_names
-    use_streams(env, KeyedStreams(segment_keys([names[s.clip] for s in segs], [s.start for s in segs],
-                                               [s.steps for s in segs], seed, device=dev)))
+    use_streams(env, KeyedStreams(keys_of(segs, library, seed, device=dev)))
     policy = RowInvariantPolicy(policy)
     clip = torch.tensor([s.clip for s in segs], device=dev)
     start = torch.tensor([s.start for s in segs], device=dev)

@@ -36,10 +36,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.envs.streams import KeyedStreams
 from rgmt.evaluation import metrics
 from rgmt.evaluation.intervals import wilson
-from rgmt.evaluation.rollout import EvaluationConfig, Segment, plan_segments
+from rgmt.evaluation.rollout import EvaluationConfig, Segment, keys_of, plan_segments
 from rgmt.math.quaternion import quat_yaw
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
@@ -204,8 +204,7 @@ def _run(cfg: ToppleConfig, library: MotionLibrary, roll) -> dict:
     for seed in cfg.seeds:
         for i in range(0, len(segs), cfg.max_envs):
             batch = segs[i : i + cfg.max_envs]
-            keys = segment_keys([library.clip_names[s.clip] for s in batch], [s.start for s in batch], [s.steps for s in batch], int(seed))
-            probe = ToppleProbe(len(batch), cfg, library.fps, root, int(seed), keys=keys)
+            probe = ToppleProbe(len(batch), cfg, library.fps, root, int(seed), keys=keys_of(batch, library, int(seed)))
             roll(batch, int(seed), probe)
             rows += probe.rows(batch, int(seed))
     return {**summarise_topple(rows, cfg), "episodes_detail": rows}

@@ -31,10 +31,10 @@ import mujoco
 import numpy as np
 import torch
 
-from rgmt.envs.streams import KeyedStreams, segment_keys
+from rgmt.envs.streams import KeyedStreams
 from rgmt.envs.terminations import fell
 from rgmt.evaluation import metrics
-from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, plan_segments, resolve_config, summarise
+from rgmt.evaluation.rollout import EvaluationConfig, EvaluationResult, Segment, chosen_clips, keys_of, plan_segments, resolve_config, summarise
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 
@@ -242,7 +242,7 @@ def _roll_peer_batch(peer: Peer, library: MotionLibrary, segs: list[Segment], se
     kp = [names.index(b) for b in g1.KEYPOINT_BODIES]
     root = names.index(g1.ROOT_BODY)
     noise = CommandNoise(noise_level, seed=seed) if noise_level else None
-    keys = segment_keys([library.clip_names[s.clip] for s in segs], [s.start for s in segs], [s.steps for s in segs], seed)
+    keys = keys_of(segs, library, seed)
     if noise is not None:  # each segment's noise from its own stream, as in rgmt's evaluator
         noise.set_streams(KeyedStreams(keys).child("command_noise"))
 
