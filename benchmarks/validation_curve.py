@@ -42,10 +42,13 @@ CLEAN = "clean"
 # generator: rows measured the old way ("batch") do not extend under it
 STREAMS = "segment"
 
+# n (episodes) and the 95 % interval of the share (Wilson, pooled over episodes; issue 53): empty
+# in rows measured before they were recorded
 FIELDS = ("iteration", "samples", "train_hours", "success", "survival", "mpjpe_mm", "heading_deg",
-          "upright_success", "crouching_success")
-GET_UP_FIELDS = ("iteration", "samples", "train_hours", "got_up", "time_to_get_up_s")
-OPTIONAL = ("upright_success", "crouching_success", "time_to_get_up_s")  # empty where not measured (or none got up)
+          "upright_success", "crouching_success", "n", "success_ci95_lo", "success_ci95_hi")
+GET_UP_FIELDS = ("iteration", "samples", "train_hours", "got_up", "time_to_get_up_s", "n", "got_up_ci95_lo", "got_up_ci95_hi")
+OPTIONAL = ("upright_success", "crouching_success", "time_to_get_up_s",  # empty where not measured (or none got up)
+            "n", "success_ci95_lo", "success_ci95_hi", "got_up_ci95_lo", "got_up_ci95_hi")
 TRACKING_METRICS = (("success", "success (%)", 100.0), ("survival", "survival (%)", 100.0), ("mpjpe_mm", "E_MPJPE (mm)", 1.0))
 GET_UP_METRICS = (("got_up", "got up from fallen starts (%)", 100.0), ("time_to_get_up_s", "time to get up (s)", 1.0))
 _ITER = re.compile(r"^iter_(\d+)\.pt$")
@@ -98,11 +101,26 @@ def get_up_row(pol, library, segment_s: float, seeds: int) -> dict:
     cfg = GetUpConfig(segment_s=segment_s, seeds=tuple(range(max(1, seeds))),
                       window_s=pol.config.env.fall_recovery.window_s)
     summary = get_up_policy(pol.actor, library, pol.config.env, pol.config.transforms, cfg)
-    return {"got_up": float(summary["got_up"]), "time_to_get_up_s": float(summary["time_to_get_up_s"])}
+    lo, hi = summary["got_up_ci95"]
+    return {"got_up": float(summary["got_up"]), "time_to_get_up_s": float(summary["time_to_get_up_s"]),
+            "n": summary["episodes"], "got_up_ci95_lo": float(lo), "got_up_ci95_hi": float(hi)}
 
 
 def _row(aggregate: dict) -> dict:
-    return {k: float(aggregate[k]) for k in ("success", "survival", "mpjpe_mm", "heading_deg")}
+    row = {k: float(aggregate[k]) for k in ("success", "survival", "mpjpe_mm", "heading_deg")}
+    if aggregate.get("success_ci95"):
+        row.update(n=aggregate["n"], success_ci95_lo=float(aggregate["success_ci95"][0]),
+                   success_ci95_hi=float(aggregate["success_ci95"][1]))
+    return row
+
+
+def interval_band(ax, xs: list[float], rows: list[dict], key: str, scale: float, **style) -> None:
+    """Shade the 95 % interval of ``key`` where the rows have it (``KEY_ci95_lo`` / ``_hi``)."""
+    pts = [(x, r[key + "_ci95_lo"], r[key + "_ci95_hi"]) for x, r in zip(xs, rows)
+           if not math.isnan(r.get(key + "_ci95_lo", float("nan")))]
+    if pts:
+        x, lo, hi = zip(*pts)
+        ax.fill_between(x, [v * scale for v in lo], [v * scale for v in hi], alpha=0.15, lw=0, **style)
 
 
 def _by_kind(result, library) -> dict:
@@ -186,7 +204,9 @@ def plot(curves: dict[str, list[dict]], baselines: dict[str, dict], out: Path, t
             ax = axes[r, c]
             for name, rows in curves.items():
                 rows = sorted(rows, key=lambda row: row["iteration"])
-                ax.plot([row[xkey] * xscale for row in rows], [row[key] * scale for row in rows], marker="o", ms=3, label=name)
+                xs = [row[xkey] * xscale for row in rows]
+                line, = ax.plot(xs, [row[key] * scale for row in rows], marker="o", ms=3, label=name)
+                interval_band(ax, xs, rows, key, scale, color=line.get_color())
             for i, (name, b) in enumerate(baselines.items()):
                 if key in b and not math.isnan(b[key]):
                     ax.axhline(b[key] * scale, ls="--", lw=1, color=f"C{i + len(curves)}", label=name)

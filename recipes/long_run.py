@@ -321,7 +321,7 @@ def cmd_figure(args, plan, folder, run) -> int:
     import numpy as np
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from validation_curve import read_curve
+    from validation_curve import interval_band, read_curve
 
     sets = [e for e in plan["validation"]["sets"] if (run / "validation" / e["name"] / "curve.csv").is_file()]
     if not sets:
@@ -336,8 +336,9 @@ def cmd_figure(args, plan, folder, run) -> int:
                                                 ("train_hours", "training hours (this run)", 1.0))):
             ax = axes[r, c]
             offset = plan.get("samples_before" if x == "samples" else "hours_before", 0.0)  # what the start cost
-            ax.plot([(row[x] - offset) * scale for row in rows], [100 * row[key] for row in rows], marker="o", ms=3,
-                    label=plan.get("name", run.name))
+            xs = [(row[x] - offset) * scale for row in rows]
+            line, = ax.plot(xs, [100 * row[key] for row in rows], marker="o", ms=3, label=plan.get("name", run.name))
+            interval_band(ax, xs, rows, key, 100.0, color=line.get_color())  # the 95 % interval, where recorded
             for i, (name, b) in enumerate(baselines.items()):
                 if key in b:
                     ax.axhline(100 * b[key], ls="--", lw=1, color=f"C{i + 1}", label=name)

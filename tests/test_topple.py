@@ -156,3 +156,37 @@ def test_the_envs_hold_reference_stops_only_the_held_frames(stand):
     td["action"] = torch.zeros(3, 29)
     env.step(td)
     assert (env.frame[[0, 2]] == start[[0, 2]] + 1).all()
+
+
+def test_a_policy_trained_with_a_get_up_reference_is_switched_to_one_at_the_fall(stand, tmp_path):
+    """The topple test of such a policy hands each fall to the env (begin_recovery): from the
+    step after it the policy is shown a get-up clip, and the paper's fall is still measured
+    against the stand clip (the evaluator's reference)."""
+    from rgmt import keys
+    from tests.test_get_up_reference import get_up_clip
+
+    clip, _, _ = get_up_clip()
+    path = tmp_path / "get_up.pt"
+    MotionLibrary.from_clips([clip]).save(path)
+    trained = G1TrackingEnvConfig()
+    trained.fall_recovery.get_up_reference, trained.fall_recovery.get_up_motions = True, str(path)
+
+    class Watching(ZeroResidualPolicy):
+        def __init__(self):
+            self.seen = []
+
+        def __call__(self, td):
+            self.seen.append(td[keys.MOTION_CLIP][:2].clone())
+            return super().__call__(td)
+
+    watching = Watching()
+    r = topple_policy(watching, stand, trained, TransformsConfig(), SHORT)
+    assert r["fell"] == 1.0
+    clips = torch.stack(watching.seen)  # [steps, 2]: 0 = the stand clip, 1 = the appended get-up clip
+    fall_step = [int(round(d["fall_s"] * FPS + SHORT.push_at_s * FPS)) for d in r["episodes_detail"]]
+    for row, t in enumerate(fall_step):
+        assert bool((clips[: t - 1, row] == 0).all()) and bool((clips[t + 2 :, row] == 1).any())
+    unswitched = Watching()
+    off = topple_policy(unswitched, stand, trained, TransformsConfig(),
+                        ToppleConfig(**{**SHORT.__dict__, "get_up_reference": False}))
+    assert off["fell"] == 1.0 and bool((torch.stack(unswitched.seen) == 0).all())

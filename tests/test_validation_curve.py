@@ -24,6 +24,8 @@ def test_curve_rows_costs_and_incremental_reruns(smoke_checkpoint, tmp_path, mon
     assert all(0.0 <= r["success"] <= 1.0 and r["mpjpe_mm"] > 0 for r in rows)
     assert all(r["upright_success"] == r["success"] for r in rows)  # a standing clip: every segment upright
     assert all(r["crouching_success"] != r["crouching_success"] for r in rows)  # none crouching: NaN
+    # each row carries its n (segments x seeds) and a 95 % interval around its share
+    assert all(r["n"] >= 1 and r["success_ci95_lo"] <= r["success"] <= r["success_ci95_hi"] for r in rows)
     assert set(json.loads((out / "baselines.json").read_text())) == {"zero-residual"}
     assert (out / "curve.png").stat().st_size > 0
 
@@ -121,6 +123,7 @@ def test_get_up_curve_rows_baseline_and_its_own_protocol(smoke_checkpoint, tmp_p
     starts = 2 * len(mod_segments(clip))  # every segment start, 2 seeds
     assert all(0.0 <= r["got_up"] <= 1.0 and abs(r["got_up"] * starts - round(r["got_up"] * starts)) < 1e-9 for r in rows)
     assert all(r["time_to_get_up_s"] != r["time_to_get_up_s"] or 0.0 < r["time_to_get_up_s"] <= 3.0 for r in rows)
+    assert all(r["n"] == starts and r["got_up_ci95_lo"] <= r["got_up"] <= r["got_up_ci95_hi"] for r in rows)
     floor = json.loads((out / "baselines.json").read_text())["zero-residual"]
     assert 0.0 <= floor["got_up"] <= 1.0
     assert json.loads((out / "protocol.json").read_text())["test"] == "get_up"

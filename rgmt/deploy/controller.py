@@ -141,8 +141,11 @@ class Controller:
 
     def __init__(self, tracker: OnnxTracker, link, source, safety: SafetyConfig | None = None,
                  model_path: str | Path | None = None, state_timeout_s: float = 2.0, fresh_wait_s: float = 0.0025,
-                 source_wait_s: float = 10.0, fresh_poll_s: float = 0.0001, warm_up: bool = True):
+                 source_wait_s: float = 10.0, fresh_poll_s: float = 0.0001, warm_up: bool = True, get_up=None):
+        """``get_up``: a :class:`rgmt.deploy.get_up.GetUpSwitch` for a policy trained with a get-up
+        reference; at a fall the policy tracks a get-up, then the user's motion resumes."""
         self.tracker, self.link, self.source = tracker, link, source
+        self.get_up = get_up
         self.meta = tracker.meta
         check_policy_for_robot(self.meta)
         self.safety = safety or SafetyConfig()
@@ -183,8 +186,11 @@ class Controller:
 
     def _log(self, now, st, mode, frame, crc, sent=None) -> None:
         """One control step: time, the state's stamp, the mode, the reference frame tracked (None
-        outside ``track``) and the CRC of the command sent (:func:`rgmt.deploy.unitree.command_crc`)."""
-        self.steps.append({"t": now, "stamp": st.stamp, "mode": mode, "frame": frame, "crc": crc, "sent": sent})
+        outside ``track`` and while a get-up plays), the CRC of the command sent
+        (:func:`rgmt.deploy.unitree.command_crc`) and the get-up segment playing (None: none)."""
+        g = self.get_up
+        self.steps.append({"t": now, "stamp": st.stamp, "mode": mode, "frame": frame, "crc": crc, "sent": sent,
+                           "get_up": g.segment if g is not None and g.active else None})
 
     # ------------------------------------------------------------------ loop
     def run(self, seconds: float | None = None, damping_hold_s: float = 0.2) -> dict:
@@ -218,8 +224,14 @@ class Controller:
                 st = self._read_fresh()
                 now = time.monotonic()
                 fresh = sup.fresh(st.signature(), now)
+                getting_up = False
+                if self.get_up is not None and sup.mode == "track" and fresh and not sup.damping:
+                    self.get_up.update(st.quat)  # a fall engages a get-up reference; up again releases it
+                    if self.get_up.expired:
+                        sup.trip("get_up_failed", now, f"not up {self.get_up.window_steps} steps after the fall")
+                    getting_up = self.get_up.active
                 if fresh and not sup.damping:
-                    sup.check_state(st.quat, st.gyro, st.q, st.dq, now)
+                    sup.check_state(st.quat, st.gyro, st.q, st.dq, now, tilt_allowed=getting_up)
                 if np.isfinite(st.q).all():
                     self._last_q = st.q
                 if self.stop_requested.is_set() or sup.stop_pressed(st.keys):
@@ -249,15 +261,19 @@ class Controller:
                     elif self.source.ended(k):
                         sup.trip("reference_end", now, f"after {k} policy steps")
                     else:
-                        if command is None:  # the first step after the ramp
+                        if getting_up:  # the user's motion waits at k meanwhile
+                            command = self.get_up.command()
+                        elif command is None:  # the first step after the ramp, or the first after a get-up
                             command = self.source.command(k, now)
                         targets, action, obs = self.tracker.step(st.quat, st.gyro, st.q, st.dq, command)
                         if not (sup.check_finite("observation", obs, now) or sup.check_finite("action", action, now)
                                 or sup.check_finite("joint targets", targets, now)):
-                            crc, frame = self.link.write(targets, self.kp, self.kd), k
+                            crc = self.link.write(targets, self.kp, self.kd)
                             sent = time.monotonic()
-                            k += 1
-                            self.track_steps = k
+                            if not getting_up:
+                                frame = k
+                                k += 1
+                                self.track_steps = k
                 if sup.damping and crc is None:
                     crc = self._damp()
                 self._log(now, st, sup.mode, frame, crc, sent)
@@ -294,6 +310,7 @@ class Controller:
 
     def report(self, exit_reason: str = "") -> dict:
         return {"exit_reason": exit_reason, "safety_events": self.supervisor.report(), "track_steps": self.track_steps,
+                "get_ups": list(self.get_up.events) if self.get_up is not None else [],
                 "source": self.source.kind, "source_counts": self.source.counts(), "safety_config": asdict(self.safety),
                 "steps": self.steps}
 
@@ -336,6 +353,10 @@ def main(argv=None) -> int:
     p.add_argument("--fresh-poll", type=float, default=0.0001, help="s between reads while waiting for the next LowState (0: spin)")
     p.add_argument("--no-warm-up", action="store_true", help="do not rerun the network before each step (OnnxTracker.warm_up)")
     p.add_argument("--cpus", default=None, help="pin the control loop (not the SDK's threads) to these CPUs, e.g. 1 or 2,3")
+    p.add_argument("--get-up", default=None, metavar="NPZ",
+                   help="get-up references (a release's get_up.npz) for a policy trained with them: at a fall (pelvis "
+                        "tilt above --get-up-tilt) it tracks a get-up, then the reference resumes; the tilt limit waits meanwhile")
+    p.add_argument("--get-up-tilt", type=float, default=45.0, help="degrees of pelvis tilt that count as a fall (below --max-tilt)")
     p.add_argument("--log", default=None, help="write the run's report (events, per-step log) here as JSON")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
@@ -366,6 +387,15 @@ def main(argv=None) -> int:
         # after the SDK started its threads: only the control loop is pinned, so a state arriving
         # while the loop computes is still delivered at once by a reader thread on another CPU
         scheduling += f", control loop on {pin_cpus(args.cpus)}"
+        get_up = None
+        if args.get_up:
+            from rgmt.deploy.get_up import GetUpSwitch, load_get_up
+
+            if args.get_up_tilt >= args.max_tilt:
+                raise RobotError(f"--get-up-tilt {args.get_up_tilt:g} must be below --max-tilt {args.max_tilt:g}: a fall "
+                                 "must engage the get-up before the tilt limit damps the robot")
+            get_up = GetUpSwitch(load_get_up(args.get_up), meta.window_half_length, meta.lookahead,
+                                 control_dt=meta.control_dt, fall_tilt_deg=args.get_up_tilt)
     except RobotError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -374,7 +404,7 @@ def main(argv=None) -> int:
                           frozen_joint_s=args.frozen_joint)
     xml = Path(args.onnx).with_name(meta.model_file)
     ctl = Controller(tracker, link, source, safety, model_path=xml if xml.is_file() else None, state_timeout_s=args.state_timeout,
-                     fresh_poll_s=args.fresh_poll, warm_up=not args.no_warm_up)
+                     fresh_poll_s=args.fresh_poll, warm_up=not args.no_warm_up, get_up=get_up)
     if sys.stdin is not None and sys.stdin.isatty():
         _stdin_stop(ctl.stop_requested)
         print("press Enter to stop (damping)", file=sys.stderr)

@@ -13,6 +13,8 @@ Faults that trip damping (each one an event with its time and detail):
 ``non_finite``      NaN or inf in the state, the observation or the action
 ``joint_limit``     a joint beyond its range by more than ``joint_limit_margin`` rad
 ``tilt``            pelvis tilt (angle between its z axis and world z) above ``max_tilt_deg``
+                    (not while a get-up reference plays: :mod:`rgmt.deploy.get_up`)
+``get_up_failed``   a get-up reference played for its whole window and the robot is not up
 ``frozen_joint``    one joint's reading bit-identical for ``frozen_joint_s`` while the rest of
                     the state changes (a frozen encoder / motor driver)
 ``source_lost``     the network reference source sent nothing usable for ``source_timeout_s``
@@ -112,8 +114,10 @@ class SafetySupervisor:
             self.trip("stale_state", now, f"no new LowState for {1000 * (now - self._last_new):.0f} ms")
         return False
 
-    def check_state(self, quat: np.ndarray, gyro: np.ndarray, q: np.ndarray, dq: np.ndarray, now: float) -> str | None:
-        """The first fault in a measured state (and trips damping for it), else None."""
+    def check_state(self, quat: np.ndarray, gyro: np.ndarray, q: np.ndarray, dq: np.ndarray, now: float,
+                    tilt_allowed: bool = False) -> str | None:
+        """The first fault in a measured state (and trips damping for it), else None;
+        ``tilt_allowed``: a get-up is under way, the tilt limit waits."""
         c = self.config
         for name, x in (("imu quaternion", quat), ("gyro", gyro), ("joint positions", q), ("joint velocities", dq)):
             if not np.isfinite(x).all():
@@ -127,7 +131,7 @@ class SafetySupervisor:
                                                    f"{self.joint_upper[j]:.3f}] + {c.joint_limit_margin} margin")
         g = projected_gravity(quat / np.linalg.norm(quat))
         tilt = float(np.degrees(np.arccos(np.clip(-g[2], -1.0, 1.0))))
-        if tilt > c.max_tilt_deg:
+        if tilt > c.max_tilt_deg and not tilt_allowed:
             return self._fault("tilt", now, f"pelvis tilt {tilt:.1f} deg > {c.max_tilt_deg:g}")
         if c.frozen_joint_s > 0:
             reading = np.stack([q, dq], axis=1)

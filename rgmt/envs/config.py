@@ -100,6 +100,14 @@ class FallRecoveryConfig:
     max_tilt: float = 3.14159  # rad, roll/pitch of the start drawn in ±max_tilt
     joint_noise: float = 0.5  # rad around the reference pose
     settle_steps: int = 60  # physics steps (0.3 s): a 0.25 m drop lands after ~0.23 s
+    # rgmt's (issue 52): a fallen start tracks a recorded get-up (rgmt.envs.get_up_reference)
+    # instead of holding the user's standing frame; "up" is still judged against the user's motion
+    get_up_reference: bool = False
+    # the get-up clips: "" = the library's own clips whose names contain get_up_clip_pattern; else
+    # motion files or a motion set (comma-separated), appended to the library unless already in it
+    get_up_motions: str = ""
+    get_up_clip_pattern: str = "fallAndGetUp"  # LAFAN1's fall-and-get-up clips
+    get_up_nearest: int = 4  # a fallen robot plays one of the segments of the 4 closest postures
 
 
 @dataclass

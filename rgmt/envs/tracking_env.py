@@ -33,12 +33,14 @@ from rgmt.envs import observations as obs_terms
 from rgmt.envs import rewards as rew
 from rgmt.envs import terminations as term
 from rgmt.envs.config import G1TrackingEnvConfig
+from rgmt.envs.get_up_reference import GetUpReference, attach_get_up_clips
 from rgmt.envs.randomization import DomainRandomizer, check_latency_share, draw_latency
 from rgmt.envs.streams import KeyedStreams
 from rgmt.envs.sampling import make_start_sampler
 from rgmt.envs.sim import SimBackend, make_sim_backend
 from rgmt.errors import IncompatiblePolicyError
 from rgmt.math.quaternion import quat_apply_inverse, quat_from_euler_xyz, quat_mul, quat_yaw
+from rgmt.motion.get_up import GetUpSegments, root_gravity
 from rgmt.motion.library import MotionLibrary
 from rgmt.robot import g1
 
@@ -165,7 +167,13 @@ class G1TrackingEnv(EnvBase):
         self.assist_scale = 1.0  # set by the curriculum (trainer) from training progress
         self.recovery_scale = 1.0  # factor on the fall-recovery probability (curriculum)
         self.latency_scale = 1.0  # share of resets that draw an action delay (latency curriculum)
-        self.sampler = make_start_sampler(lib, cfg.reset)
+        self.sampler = make_start_sampler(lib, cfg.reset)  # the user's clips only
+        self.get_up: GetUpReference | None = None
+        fr = cfg.fall_recovery
+        if fr.enabled and fr.get_up_reference:
+            self.motion_library, get_up_clips = attach_get_up_clips(lib, fr.get_up_motions, fr.get_up_clip_pattern, dev)
+            segments = GetUpSegments.find(self.motion_library, get_up_clips, pattern=fr.get_up_clip_pattern)
+            self.get_up = GetUpReference(self.motion_library, segments, n, dev, fr.get_up_nearest)
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -202,6 +210,20 @@ class G1TrackingEnv(EnvBase):
     # ------------------------------------------------------------------ reference helpers
     def _reference(self, clip: Tensor, frame: Tensor) -> TensorDict:
         return self.motion_library.get(clip, frame)
+
+    def _reference_joints(self) -> Tensor:
+        """The joints the PD targets are residuals around: the tracked reference's (a get-up
+        segment's where one plays), at the frame the policy was shown."""
+        clip, frame = (self.clip, self.frame) if self.get_up is None else self.get_up.index(self.clip, self.frame)
+        return self.motion_library.get(clip, frame, keys=("joint_pos",))["joint_pos"]
+
+    def _tracked(self) -> tuple[TensorDict, Tensor, Tensor]:
+        """What every env tracks now: the reference frames, clip and frame (a get-up segment's
+        where one plays, else the user's motion)."""
+        if self.get_up is None:
+            return self._reference(self.clip, self.frame), self.clip, self.frame
+        clip, frame = self.get_up.index(self.clip, self.frame)
+        return self.get_up.reference(self.clip, self.frame), clip, frame
 
     def _robot_keypoints(self, state) -> dict[str, Tensor]:
         i = self._kp_model
@@ -290,7 +312,8 @@ class G1TrackingEnv(EnvBase):
         if ids.numel():
             self._reset_rows(ids, start)
         if ids.numel() == self.num_envs:
-            return self._observe(self.sim.state, self._reference(self.clip, self.frame), info=None)
+            ref, clip, frame = self._tracked()
+            return self._observe(self.sim.state, ref, info=None, index=(clip, frame))
         return self._observe_reset(ids)
 
     def _reset_rows(self, ids: Tensor, start: tuple[Tensor, Tensor] | None = None) -> None:
@@ -350,9 +373,43 @@ class G1TrackingEnv(EnvBase):
         self.recovery_env[ids] = rec
         self.recovering[ids] = rec
         self.recovery_steps[ids] = 0
+        if self.get_up is not None:
+            self.get_up.stop(self._row_mask(ids))
+            if m:
+                self._begin_get_up(ids[rec], ref["root_pos"][rec], ref["root_quat"][rec])
         self.assist_magnitude[ids] = self._rand(ids) * fr.assist_force_max * rec
         if self.randomizer is not None:
             self.randomizer.on_reset(ids, self._rand)
+
+    def _row_mask(self, ids: Tensor) -> Tensor:
+        return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device).index_fill_(0, ids, True)
+
+    def _begin_get_up(self, ids: Tensor, user_root_pos: Tensor, user_root_quat: Tensor) -> None:
+        """Rows ``ids``, down now, play a get-up segment, unless the user's frame is itself not up
+        (a crouch, a lying frame of a get-up clip): that one they hold, as without the reference."""
+        seg = self.get_up.segments
+        up = (user_root_pos[:, 2] >= seg.up_height) & (-root_gravity(user_root_quat)[:, 2] >= seg.up_cos_tilt)
+        ids = ids[up]
+        if ids.numel():
+            state = self.sim.state_rows(ids)
+            s = self._stream("get_up")
+            u = s.uniform((), ids) if s is not None else torch.rand(ids.numel(), device=self.device, generator=self._rng)
+            self.get_up.begin(ids, state.qpos[:, :3], state.qpos[:, 3:7], u)
+
+    def begin_recovery(self, mask: Tensor) -> None:
+        """The envs in ``mask`` [N] are down now: from the next step on they are in their recovery
+        window (no instability terminations; up again when the termination criteria hold against
+        the user's frame, which holds meanwhile) and, with ``get_up_reference``, play a get-up
+        segment. What the deployment controller and the topple test do when they detect a fall."""
+        mask = mask.to(device=self.device, dtype=torch.bool).reshape(self.num_envs) & ~self.recovering
+        ids = mask.nonzero().squeeze(-1)
+        if not ids.numel():
+            return
+        self.recovering[ids] = True
+        self.recovery_steps[ids] = 0
+        if self.get_up is not None:
+            ref = self._reference(self.clip[ids], self.frame[ids])
+            self._begin_get_up(ids, ref["root_pos"], ref["root_quat"])
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -364,7 +421,7 @@ class G1TrackingEnv(EnvBase):
         # detached: physics is not differentiable, and a policy called outside no_grad must not make it seem so
         action = tensordict.get("action").detach().to(self.device).clamp(-cfg.action_clip, cfg.action_clip)
         if cfg.pd_anchor_key is None:
-            q_ref = self.motion_library.get(self.clip, self.frame, keys=("joint_pos",))["joint_pos"]
+            q_ref = self._reference_joints()
         else:
             anchor = tensordict.get(cfg.pd_anchor_key, None)
             if anchor is None:
@@ -385,8 +442,13 @@ class G1TrackingEnv(EnvBase):
         # advance the reference; recovery envs hold their frame until they have stood up
         self.episode_step += 1
         self.frame = torch.where(self.recovering | self.reference_held, self.frame, self.frame + 1)
-        ref = self._reference(self.clip, self.frame)
+        if self.get_up is not None:
+            self.get_up.advance()
+        ref, ref_clip, ref_frame = self._tracked()
         robot_kp, ref_kp = self._robot_keypoints(state), self._ref_keypoints(ref)
+        # up or not is judged against the user's motion, also while a get-up segment plays
+        user_ref = ref if self.get_up is None else self._reference(self.clip, self.frame)
+        user_kp = ref_kp if self.get_up is None else self._ref_keypoints(user_ref)
 
         # --- reward
         terms = rew.tracking_terms(robot_kp, ref_kp, self._anchor_kp, cfg.reward)
@@ -395,23 +457,25 @@ class G1TrackingEnv(EnvBase):
         terms["undesired_contacts"] = rew.undesired_contacts(state.contact_force, self._penalised, cfg.reward.undesired_contact_threshold)
         anchor_pos, anchor_quat = robot_kp["body_pos_w"][:, self._anchor_kp], robot_kp["body_quat_w"][:, self._anchor_kp]
         in_window = self.recovering.to(anchor_pos.dtype)  # the envs that entered this step still down
-        terms["recovery_height"] = rew.recovery_height(anchor_pos[:, 2], ref_kp["body_pos_w"][:, self._anchor_kp, 2], in_window)
+        terms["recovery_height"] = rew.recovery_height(anchor_pos[:, 2], user_kp["body_pos_w"][:, self._anchor_kp, 2], in_window)
         terms["recovery_upright"] = rew.recovery_upright(anchor_quat, in_window)
         reward = rew.combine(terms, cfg.reward, self.step_dt)
 
         # --- terminations
         t = cfg.termination
-        a, ra = robot_kp["body_pos_w"][:, self._anchor_kp], ref_kp["body_pos_w"][:, self._anchor_kp]
+        a, ra = robot_kp["body_pos_w"][:, self._anchor_kp], user_kp["body_pos_w"][:, self._anchor_kp]
         instability = (
             term.anchor_height_error(a, ra, t.anchor_height_threshold)
-            | term.anchor_orientation_error(robot_kp["body_quat_w"][:, self._anchor_kp], ref_kp["body_quat_w"][:, self._anchor_kp], t.orientation_threshold)
-            | term.end_effector_height_error(robot_kp["body_pos_w"][:, self._ee_kp], ref_kp["body_pos_w"][:, self._ee_kp], t.end_effector_height_threshold)
+            | term.anchor_orientation_error(robot_kp["body_quat_w"][:, self._anchor_kp], user_kp["body_quat_w"][:, self._anchor_kp], t.orientation_threshold)
+            | term.end_effector_height_error(robot_kp["body_pos_w"][:, self._ee_kp], user_kp["body_pos_w"][:, self._ee_kp], t.end_effector_height_threshold)
         )
         # fall recovery: instability is suppressed in the window; standing up ends recovery mode
         self.recovery_steps += self.recovering.long()
         recovered = self.recovering & ~instability
         recovery_failure = self.recovering & ~recovered & (self.recovery_steps >= self.recovery_window_steps)
         self.recovering = self.recovering & ~recovered
+        if self.get_up is not None:
+            self.get_up.stop(recovered)
         unstable = unstable | ~torch.isfinite(reward)
         terminated = (instability & ~self.recovering & ~recovered) | recovery_failure | unstable
         clip_end = self.frame >= self.motion_library.clip_length[self.clip] - 1
@@ -426,8 +490,8 @@ class G1TrackingEnv(EnvBase):
         info["unstable"] = unstable
         info["recovery_success"] = recovered
         info["recovery_failure"] = recovery_failure
-        info["fell"] = term.fell(state.qpos[:, :3], ref["root_pos"], t.fall_height_threshold)
-        out = self._observe(state, ref, info, keypoints=(robot_kp, ref_kp))
+        info["fell"] = term.fell(state.qpos[:, :3], user_ref["root_pos"], t.fall_height_threshold)
+        out = self._observe(state, ref, info, keypoints=(robot_kp, ref_kp), index=(ref_clip, ref_frame))
         out.set("reward", reward.unsqueeze(-1))
         out.set("terminated", terminated.unsqueeze(-1))
         out.set("truncated", truncated.unsqueeze(-1))
@@ -451,8 +515,9 @@ class G1TrackingEnv(EnvBase):
         return xfrc
 
     # ------------------------------------------------------------------ observations
-    def _observe(self, state, ref: TensorDict, info: dict | None, keypoints=None) -> TensorDict:
+    def _observe(self, state, ref: TensorDict, info: dict | None, keypoints=None, index=None) -> TensorDict:
         proprio, priv, ref_ori = self._obs_terms(state, ref, self.last_action, keypoints)
+        clip, frame = index if index is not None else (self.clip, self.frame)
         n, dev = self.batch_size, self.device
         if info is None:
             info = {k: torch.zeros(n, device=dev) for k in INFO_FLOAT_KEYS} | {k: torch.zeros(n, dtype=torch.bool, device=dev) for k in INFO_BOOL_KEYS}
@@ -465,8 +530,8 @@ class G1TrackingEnv(EnvBase):
                 keys.COMMAND: ref["command"],
                 keys.PRIVILEGED: priv,
                 keys.REF_ROOT_ORIENTATION: ref_ori,
-                keys.MOTION_CLIP: self.clip.clone(),
-                keys.MOTION_FRAME: self.frame.clone(),
+                keys.MOTION_CLIP: clip.clone(),
+                keys.MOTION_FRAME: frame.clone(),
                 keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
                 "info": info_td,
             },
@@ -493,7 +558,11 @@ class G1TrackingEnv(EnvBase):
         """Reset output: observations computed for the reset rows only. TorchRL keeps the other
         rows from the caller's tensordict, so they are left at zero here."""
         state = self.sim.state_rows(ids)
-        ref = self._reference(self.clip[ids], self.frame[ids])
+        if self.get_up is None:
+            ref, clip, frame = self._reference(self.clip[ids], self.frame[ids]), self.clip, self.frame
+        else:
+            ref, clip, frame = self._tracked()
+            ref = ref[ids]
         proprio, priv, ref_ori = self._obs_terms(state, ref, self.last_action[ids])
         n, dev = self.num_envs, self.device
         full = lambda x: torch.zeros((n,) + x.shape[1:], dtype=x.dtype, device=dev).index_copy_(0, ids, x)  # noqa: E731
@@ -504,8 +573,8 @@ class G1TrackingEnv(EnvBase):
                 keys.COMMAND: full(ref["command"]),
                 keys.PRIVILEGED: full(priv),
                 keys.REF_ROOT_ORIENTATION: full(ref_ori),
-                keys.MOTION_CLIP: self.clip.clone(),
-                keys.MOTION_FRAME: self.frame.clone(),
+                keys.MOTION_CLIP: clip.clone(),
+                keys.MOTION_FRAME: frame.clone(),
                 keys.RECOVERY: self.recovering.unsqueeze(-1).clone(),
                 "info": TensorDict(info, batch_size=[n], device=dev),
             },

@@ -11,7 +11,10 @@ both kinds of policy the same way:
 * ``observe(t, body_pos, ref_body_pos, root_quat)`` after it: the bodies of robot and reference
   (the library's body order, world frame) and the robot's root quaternion (wxyz), CPU float64;
 * ``hold(t)`` after that: the episodes ``[n]`` (bool) whose reference stays at its frame during
-  the next control step (a motion source that pauses), or None for none.
+  the next control step (a motion source that pauses), or None for none;
+* ``recover(t)`` (optional, rgmt's env only) after that: the episodes ``[n]`` found fallen at
+  ``t``, whose recovery the env starts (``G1TrackingEnv.begin_recovery``: its window and, for a
+  policy trained with one, a get-up reference), or None.
 
 With ``keep_fallen`` the rollout goes on simulating episodes past the paper's fall criterion
 (the protocol's metrics still stop at the fall).

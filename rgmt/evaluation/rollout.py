@@ -197,6 +197,9 @@ def _roll_batch(policy, library: MotionLibrary, segs: list[Segment], env_config,
                     held = probe.hold(t)
                     if held is not None:
                         base.hold_reference(held)
+                    down = probe.recover(t) if hasattr(probe, "recover") else None
+                    if down is not None:
+                        base.begin_recovery(down.to(dev))  # a get-up reference where the env has one
                 td = step_mdp(td)
                 if bar is not None:
                     bar.update(1)

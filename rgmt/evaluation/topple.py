@@ -29,6 +29,7 @@ simulation (:func:`topple_peer`), through the evaluators' probe hooks (:mod:`rgm
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -63,6 +64,10 @@ class ToppleConfig:
     # the reference stays at the frame of the fall until the robot is up again, then plays on (a
     # motion source that pauses while the robot is down; rgmt's fall-recovery training holds it too)
     hold_reference: bool = False
+    # at the fall, switch the robot to a get-up reference and its recovery window, back to the
+    # clip once up (G1TrackingEnv.begin_recovery), as a deployment of such a policy does; None: when
+    # the policy was trained with one (FallRecoveryConfig.get_up_reference). rgmt's env only
+    get_up_reference: bool | None = None
     fall_height: float = 0.2  # m, the paper's criterion
     segment_s: float = 10.0  # episode starts: the protocol's segment starts
     seeds: tuple[int, ...] = (0,)
@@ -104,6 +109,8 @@ class ToppleProbe:
         self._before = torch.zeros(n, dtype=torch.bool)  # fell before the push
         self._down = torch.zeros(n, dtype=torch.bool)  # fell after it and not up yet (online, for hold)
         self._fell = torch.zeros(n, dtype=torch.bool)
+        self._new = torch.zeros(n, dtype=torch.bool)  # fell at the last observed step
+        self.switch = False  # recover() hands the new falls to the env (topple_policy sets it)
 
     def kick(self, t: int, root_quat: Tensor) -> Tensor | None:
         if t != self.push_step:
@@ -123,11 +130,17 @@ class ToppleProbe:
             self._before |= down
             return
         new = down & ~self._before & ~self._fell
+        self._new = new
         self._fell |= new
         self._down = (self._down | new) & ~(~down & (self.tilt[-1] < self.cfg.upright_tilt_rad))
 
     def hold(self, t: int) -> Tensor | None:
         return self._down.clone() if self.cfg.hold_reference else None
+
+    def recover(self, t: int) -> Tensor | None:
+        """The episodes that fell at step ``t``, for the env to start their recovery (a get-up
+        reference), or None when the test does not switch."""
+        return self._new.clone() if self.switch else None
 
     def rows(self, segs: list[Segment], seed: int) -> list[dict]:
         out = topple_outcomes(torch.stack(self.height_error).numpy(), torch.stack(self.tilt).numpy(),
@@ -217,7 +230,29 @@ def topple_policy(policy, library: MotionLibrary, env_config, transforms_config,
 
     cfg = cfg or ToppleConfig()
     env_cfg, tcfg = protocol_configs(EvaluationConfig(command_noise_level=0.0), env_config, transforms_config)  # clean commands
-    return _run(cfg, library, lambda segs, seed, probe: _roll_batch(policy, library, segs, env_cfg, tcfg, device, seed, cfg.progress, probe))
+    trained = env_config.fall_recovery
+    switch = bool(trained.get_up_reference) if cfg.get_up_reference is None else bool(cfg.get_up_reference)
+    if switch:
+        env_cfg = get_up_switch_config(env_cfg, env_config)
+
+    def roll(segs, seed, probe):
+        probe.switch = switch
+        return _roll_batch(policy, library, segs, env_cfg, tcfg, device, seed, cfg.progress, probe)
+
+    return _run(cfg, library, roll)
+
+
+def get_up_switch_config(env_cfg, trained_config):
+    """``env_cfg`` with the trained policy's get-up reference armed for falls found mid-episode
+    (no fallen starts, no assist) and the training's termination thresholds as the criterion for
+    being up again; the episode never ends on them (the evaluators ignore ``terminated``)."""
+    cfg = copy.deepcopy(env_cfg)
+    cfg.fall_recovery = copy.deepcopy(trained_config.fall_recovery)
+    fr = cfg.fall_recovery
+    fr.enabled, fr.get_up_reference, fr.probability, fr.assist_force_max = True, True, 0.0, 0.0
+    cfg.termination = copy.deepcopy(trained_config.termination)
+    cfg.termination.episode_length_s = 1e9
+    return cfg
 
 
 def topple_peer(peer, library: MotionLibrary, cfg: ToppleConfig | None = None) -> dict:

@@ -191,6 +191,33 @@ class MotionLibrary:
         lib.source = self.source
         return lib
 
+    def select(self, clips: Sequence[int]) -> "MotionLibrary":
+        """A library of clips ``clips`` (indices, in that order)."""
+        clips = [int(c) for c in clips]
+        if not clips:
+            raise ValueError("select needs at least one clip")
+        idx = torch.cat([torch.arange(int(self.clip_start[c]), int(self.clip_start[c] + self.clip_length[c]),
+                                      device=self.device) for c in clips])
+        length = self.clip_length[clips].cpu()
+        lib = MotionLibrary(self.frames[idx], torch.cumsum(length, 0) - length, length,
+                            [self.clips[c] for c in clips], self.fps, self.body_names)
+        lib.source = self.source
+        return lib
+
+    @classmethod
+    def concatenate(cls, libraries: Sequence["MotionLibrary"]) -> "MotionLibrary":
+        """One library of every clip of ``libraries`` in order (same fps and bodies; the first's device)."""
+        first = libraries[0]
+        for lib in libraries[1:]:
+            if abs(lib.fps - first.fps) > 1e-6 or lib.body_names != first.body_names:
+                raise ValueError(f"cannot concatenate libraries at {first.fps:g} and {lib.fps:g} fps or with other bodies")
+        frames = torch.cat([lib.frames.to(first.device) for lib in libraries], dim=0)
+        length = torch.cat([lib.clip_length.cpu() for lib in libraries])
+        lib = cls(frames, torch.cumsum(length, 0) - length, length, [c for lib in libraries for c in lib.clips],
+                  first.fps, first.body_names)
+        lib.source = first.source
+        return lib
+
     # ------------------------------------------------------------------ facts
     @property
     def device(self) -> torch.device:

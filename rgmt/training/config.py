@@ -473,6 +473,7 @@ def resumable_flags(argv: list[str]) -> list[str]:
 AMENDABLE_PREFIXES = ("env.reward.", "curriculum.")
 AMENDABLE_FIELDS = (
     "env.fall_recovery.probability", "env.fall_recovery.window_s", "env.fall_recovery.assist_force_max",
+    "env.fall_recovery.get_up_reference", "env.fall_recovery.get_up_motions", "env.fall_recovery.get_up_nearest",
     "ppo.entropy_coeff", "ppo.target_kl",
 )
 
