@@ -170,6 +170,29 @@ def release_card(out: Path, provenance: dict, notes: dict, args) -> Path:
     return written
 
 
+def write_get_up(policy: Path, out: Path) -> Path | None:
+    """``get_up.npz`` for a policy trained with a get-up reference (rgmt.deploy.get_up): the
+    segments it learned from, found as in training; None for one trained without."""
+    import torch
+
+    from rgmt.envs.get_up_reference import attach_get_up_clips
+    from rgmt.motion.get_up import GetUpSegments, export_get_up
+    from rgmt.training.config import TrainConfig
+
+    cfg = TrainConfig.from_dict(torch.load(policy, map_location="cpu", weights_only=False)["config"])
+    fr = cfg.env.fall_recovery
+    if not (fr.enabled and fr.get_up_reference):
+        return None
+    if not fr.get_up_motions:
+        raise SystemExit(f"{policy}: trained with a get-up reference from its own training clips "
+                         "(env.fall_recovery.get_up_motions is empty); the release needs them named")
+    from rgmt.motion.library import MotionLibrary
+
+    library, clips = attach_get_up_clips(MotionLibrary.bundled(), fr.get_up_motions, fr.get_up_clip_pattern, "cpu")
+    segments = GetUpSegments.find(library, clips, pattern=fr.get_up_clip_pattern)
+    return export_get_up(library, segments, out / "get_up.npz", cfg.transforms.window_half_length, fr.get_up_nearest)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="training checkpoint to release")
@@ -198,6 +221,9 @@ def main(argv=None) -> int:
     if args.motions:
         export_argv += ["--motions", *args.motions]
     export_onnx.main(export_argv)
+    get_up = write_get_up(policy, out)
+    if get_up is not None:
+        print(f"get-up references: {get_up} (the controller's --get-up)")
     if not args.skip_evaluation:
         # clean commands, as recipes/robustness.py's nominal: a policy trained under command noise is
         # not scored under it

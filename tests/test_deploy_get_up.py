@@ -178,3 +178,25 @@ def test_references_choose_by_posture():
         segment_piece=np.array([0, 0]), segment_start=np.array([0, 1]), segment_end=np.array([2, 3]),
         posture=np.array([[-1.0, 0, 0], [1.0, 0, 0]]), nearest=1, fps=50.0)
     assert refs.choose(np.array([-0.9, 0.1, 0.0]), 0.5) == 0 and refs.choose(np.array([0.8, 0.0, -0.2]), 0.5) == 1
+
+
+def test_a_release_of_a_get_up_policy_carries_its_segments(smoke_checkpoint, exported, tmp_path):
+    """recipes/release.py writes get_up.npz for a policy trained with a get-up reference (none otherwise)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+    import release
+
+    lib, seg, _ = exported
+    clips = tmp_path / "get_up_clips.pt"
+    lib.save(clips)
+    ckpt = torch.load(smoke_checkpoint, map_location="cpu", weights_only=False)
+    assert release.write_get_up(smoke_checkpoint, tmp_path) is None  # trained without: nothing written
+    fr = ckpt["config"]["env"]["fall_recovery"]
+    fr.update(enabled=True, get_up_reference=True, get_up_motions=str(clips))
+    policy = tmp_path / "policy.pt"
+    torch.save(ckpt, policy)
+    path = release.write_get_up(policy, tmp_path / "release")
+    refs = load_get_up(path)
+    assert len(refs) == len(seg) and np.allclose(refs.posture, seg.posture.numpy())
