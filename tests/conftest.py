@@ -41,3 +41,22 @@ def smoke_checkpoint(tmp_path_factory) -> Path:
 def smoke_checkpoint_orientation(tmp_path_factory) -> Path:
     """The same, with the actor reading the reference root orientation (heading error)."""
     return _smoke_run(tmp_path_factory, "smoke_run_orientation", "--transforms.ref_root_orientation", "true")
+
+
+@pytest.fixture(scope="session")
+def bundle(smoke_checkpoint, tmp_path_factory):
+    """The smoke policy exported for the torch-free runner and a stand reference (the robot tests')."""
+    from rgmt.evaluation import load_checkpoint_policy
+    from rgmt.modules.export import export_policy_bundle
+    from rgmt.motion.library import MotionLibrary
+    from rgmt.training.environment import make_env
+
+    library = MotionLibrary.bundled()
+    out = tmp_path_factory.mktemp("robot_export")
+    lp = load_checkpoint_policy(smoke_checkpoint, library=library)
+    env = make_env(library, 2, lp.config.env, lp.config.transforms)
+    try:
+        export_policy_bundle(lp.actor, env, out, {"iteration": lp.iteration}, torchscript=False)
+    finally:
+        env.close()
+    return out / "policy.onnx", library.export_reference("stand", out / "stand.npz")

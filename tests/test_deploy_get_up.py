@@ -22,7 +22,6 @@ from rgmt.errors import MotionFileError  # noqa: E402
 from rgmt.motion import MotionLibrary  # noqa: E402
 from rgmt.motion.get_up import GetUpSegments, export_get_up  # noqa: E402
 from tests.test_get_up_reference import get_up_clip  # noqa: E402
-from tests.test_robot_deploy import bundle  # noqa: E402,F401  (the exported smoke policy and a stand reference)
 
 UPRIGHT = np.array([1.0, 0.0, 0.0, 0.0])
 ON_BACK = np.array([math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0])  # pitched -90 deg: forward axis up

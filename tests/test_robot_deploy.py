@@ -68,24 +68,6 @@ def _spin() -> None:
         x = (x * 1103515245 + 12345) % 2147483648
 
 
-@pytest.fixture(scope="module")
-def bundle(smoke_checkpoint, tmp_path_factory):
-    from rgmt.evaluation import load_checkpoint_policy
-    from rgmt.modules.export import export_policy_bundle
-    from rgmt.motion.library import MotionLibrary
-    from rgmt.training.environment import make_env
-
-    library = MotionLibrary.bundled()
-    out = tmp_path_factory.mktemp("robot_export")
-    lp = load_checkpoint_policy(smoke_checkpoint, library=library)
-    env = make_env(library, 2, lp.config.env, lp.config.transforms)
-    try:
-        export_policy_bundle(lp.actor, env, out, {"iteration": lp.iteration}, torchscript=False)
-    finally:
-        env.close()
-    return out / "policy.onnx", library.export_reference("stand", out / "stand.npz")
-
-
 def truncated(ref: ReferenceClip, frames: int) -> ReferenceClip:
     return replace(ref, **{k: getattr(ref, k)[:frames] for k in ("root_pos", "root_quat", "root_lin_vel_w", "root_ang_vel_w",
                                                                  "joint_pos", "joint_vel", "command", "body_pos_w")})
