@@ -58,8 +58,8 @@ class GetUpReference:
         self.active = torch.zeros(n, dtype=torch.bool, device=device)
         self.segment = torch.zeros(n, dtype=torch.long, device=device)
         self.frame = torch.zeros(n, dtype=torch.long, device=device)
-        self.yaw = torch.zeros(n, 4, device=device)
-        self.yaw[:, 0] = 1.0
+        self._identity = torch.tensor([1.0, 0.0, 0.0, 0.0], device=device)
+        self.yaw = self._identity.repeat(n, 1)
         self.shift = torch.zeros(n, 3, device=device)
 
     def begin(self, ids: Tensor, root_pos: Tensor, root_quat: Tensor, u: Tensor) -> None:
@@ -74,9 +74,9 @@ class GetUpReference:
 
     def stop(self, mask: Tensor) -> None:
         """Rows in ``mask`` go back to the user's motion (up again, or reset)."""
-        self.active &= ~mask
-        self.yaw[mask] = torch.tensor([1.0, 0.0, 0.0, 0.0], device=self.yaw.device)
-        self.shift[mask] = 0.0
+        self.active = self.active & ~mask  # torch.where, not masked writes: no host sync on a GPU
+        self.yaw = torch.where(mask[:, None], self._identity, self.yaw)
+        self.shift = torch.where(mask[:, None], torch.zeros_like(self.shift), self.shift)
 
     def advance(self) -> None:
         """One control step along each active segment, holding its last frame."""
