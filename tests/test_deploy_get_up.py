@@ -6,6 +6,7 @@ robot that does not get up."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -97,16 +98,19 @@ class ScriptedLink:
     """A stand-in G1Link whose pelvis orientation follows a script (upright, fallen, upright) per
     command written; the joints stay at the reference's first pose."""
 
-    def __init__(self, ref, script, stop_after: int = 90):
+    def __init__(self, ref, script, stop_after: int = 90, stale=lambda w: False):
         self.q, self.script, self.writes, self.damping_writes = ref.joint_pos[0].copy(), script, 0, 0
-        self.stop_after = stop_after
+        self.stop_after, self.stale, self.last = stop_after, stale, None  # stale(w): no new state after write w
 
     def wait_for_state(self, timeout_s):
         return self.read()
 
     def read(self):
+        if self.last is not None and self.stale(self.writes):
+            return self.last  # the robot's state did not arrive in time: the controller sees the old one again
         quat = self.script(self.writes)
-        return RobotState(quat.copy(), np.zeros(3), self.q.copy(), np.zeros_like(self.q), float(self.writes), 0)
+        self.last = RobotState(quat.copy(), np.zeros(3), self.q.copy(), np.zeros_like(self.q), float(self.writes), 0)
+        return self.last
 
     def write(self, q_target, kp, kd, dq_target=None, tau_ff=None):
         if not np.any(kp):
@@ -127,7 +131,7 @@ def short(tmp_path_factory):
     return lib, seg, export_get_up(lib, seg, tmp_path_factory.mktemp("short") / "get_up.npz", half_length=10)
 
 
-def _controller(bundle, exported, script, window_s=10.0):
+def _controller(bundle, exported, script, window_s=10.0, stale=lambda w: False):
     from rgmt.deploy.mujoco_runner import OnnxTracker
 
     onnx, ref_path = bundle
@@ -137,16 +141,21 @@ def _controller(bundle, exported, script, window_s=10.0):
     assert int((seg.end - seg.start).max()) < 60  # under 60 steps, so a 90-step run sees the robot back up
     switch = GetUpSwitch(load_get_up(path), tracker.meta.window_half_length, tracker.meta.lookahead,
                          control_dt=tracker.meta.control_dt, up_hold_s=0.06, window_s=window_s)
-    link = ScriptedLink(ref, script)
+    link = ScriptedLink(ref, script, stale=stale)
     safety = SafetyConfig(ramp_s=0.0, max_tilt_deg=60.0, frozen_joint_s=0)
     return Controller(tracker, link, FileSource(ref, tracker.meta), safety, get_up=switch), link
 
 
-def test_the_controller_plays_a_get_up_at_a_fall_and_resumes_the_clip_where_it_paused(bundle, short):
-    ctl, link = _controller(bundle, short, lambda w: ON_BACK if 5 <= w < 10 else UPRIGHT)
+@pytest.mark.parametrize("stale", [False, True])
+def test_the_controller_plays_a_get_up_at_a_fall_and_resumes_the_clip_where_it_paused(bundle, short, stale):
+    """With ``stale``, every third state during the get-up does not arrive in time: the get-up
+    goes on through it (one block of get-up steps, the clip never interleaved)."""
+    ctl, link = _controller(bundle, short, lambda w: ON_BACK if 5 <= w < 10 else UPRIGHT,
+                            stale=(lambda w: 6 <= w < 40 and w % 3 == 0) if stale else (lambda w: False))
     report = ctl.run(seconds=30.0, damping_hold_s=0.02)
     steps = [s for s in report["steps"] if s["mode"] == "track" and s["crc"] is not None]
     playing = [s["get_up"] is not None for s in steps]
+    assert re.fullmatch("F+T+F+", "".join("T" if p else "F" for p in playing))
     first = playing.index(True)
     assert not any(playing[:first]) and [s["frame"] for s in steps[:first]] == list(range(first))
     after = [s for s, p in zip(steps, playing) if not p][first:]

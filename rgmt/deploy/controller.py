@@ -224,12 +224,12 @@ class Controller:
                 st = self._read_fresh()
                 now = time.monotonic()
                 fresh = sup.fresh(st.signature(), now)
-                getting_up = False
                 if self.get_up is not None and sup.mode == "track" and fresh and not sup.damping:
                     self.get_up.update(st.quat)  # a fall engages a get-up reference; up again releases it
                     if self.get_up.expired:
                         sup.trip("get_up_failed", now, f"not up {self.get_up.window_steps} steps after the fall")
-                    getting_up = self.get_up.active
+                # a stale state changes nothing: a get-up under way goes on
+                getting_up = self.get_up is not None and self.get_up.active and sup.mode == "track"
                 if fresh and not sup.damping:
                     sup.check_state(st.quat, st.gyro, st.q, st.dq, now, tilt_allowed=getting_up)
                 if np.isfinite(st.q).all():
