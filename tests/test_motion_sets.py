@@ -77,6 +77,10 @@ def test_the_shipped_lafan1_splits_keep_subjects_apart(split):
         assert all(e.startswith("walk") for e in sets["train"])
     else:  # the corpus trains on every motion type of the training subjects
         assert {e.split("_subject")[0].rstrip("0123456789") for e in sets["train"]} >= {"walk", "run", "dance", "fallAndGetUp", "jumps"}
-    # no clip is listed twice across the sets
-    every = [e for entries in sets.values() for e in entries]
+    # no clip is listed twice across the sets, but for the corpus' get_up (the get-up reference's
+    # clips), which draws from training only
+    every = [e for name, entries in sets.items() if name != "get_up" for e in entries]
     assert len(every) == len(set(every))
+    assert set(sets.get("get_up", [])) <= set(sets["train"])
+    if split == "lafan1_corpus":
+        assert sets["get_up"] and all(e.startswith("fallAndGetUp") for e in sets["get_up"])
