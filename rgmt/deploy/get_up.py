@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from rgmt.deploy.npmath import projected_gravity, quat_conjugate, quat_mul, quat_normalize
+from rgmt.deploy.reference import window_frames
 from rgmt.errors import MotionFileError, brief, require_file
 
 __all__ = ["GetUpReferences", "GetUpSwitch", "load_get_up", "tilt_deg"]
@@ -76,14 +77,8 @@ class GetUpReferences:
     def window(self, segment: int, frame: int, half_length: int, lookahead: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Command frames ``frame - L .. frame + L`` of the segment's clip, with the training's
         convention (clamped to the clip, masked past its ends; ``CommandWindow``'s streaming rule)."""
-        offsets = np.arange(-half_length, half_length + 1)
-        target = frame + offsets
-        n = self.piece_clip_length[self.segment_piece[segment]]
-        valid = (target >= 0) & (target < n)
-        if lookahead is not None:
-            target = frame + np.minimum(offsets, lookahead)
-            valid &= offsets <= lookahead
-        return self.command[self.row(segment, target)].astype(np.float32), valid
+        frames, valid = window_frames(frame, half_length, int(self.piece_clip_length[self.segment_piece[segment]]), lookahead)
+        return self.command[self.row(segment, frames)].astype(np.float32), valid
 
 
 def load_get_up(path: str | Path) -> GetUpReferences:

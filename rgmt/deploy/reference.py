@@ -26,6 +26,18 @@ FIELDS = {  # name -> trailing shape
 }
 
 
+def window_frames(frame: int, half_length: int, num_frames: int, lookahead: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Clip frames of the window ``frame - L .. frame + L`` (clamped to the clip) and the validity
+    mask, with ``rgmt.transforms.CommandWindow``'s offline/streaming convention."""
+    offsets = np.arange(-half_length, half_length + 1)
+    target = frame + offsets
+    valid = (target >= 0) & (target < num_frames)
+    if lookahead is not None:
+        target = frame + np.minimum(offsets, lookahead)
+        valid &= offsets <= lookahead
+    return np.clip(target, 0, num_frames - 1), valid
+
+
 @dataclass
 class ReferenceClip:
     name: str
@@ -47,13 +59,7 @@ class ReferenceClip:
     def window(self, frame: int, half_length: int, lookahead: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Command frames ``frame - L .. frame + L`` (clamped to the clip) and their validity mask,
         with the offline/streaming convention of ``rgmt.transforms.CommandWindow``."""
-        offsets = np.arange(-half_length, half_length + 1)
-        target = frame + offsets
-        valid = (target >= 0) & (target < self.num_frames)
-        if lookahead is not None:
-            target = frame + np.minimum(offsets, lookahead)
-            valid &= offsets <= lookahead
-        idx = np.clip(target, 0, self.num_frames - 1)
+        idx, valid = window_frames(frame, half_length, self.num_frames, lookahead)
         return self.command[idx].astype(np.float32), valid
 
     def save(self, path: str | Path) -> Path:
